@@ -8,7 +8,9 @@
   joint order, position limits, torque limits, armature and damping, contacts disabled, and a site
   at the end-effector frame.
 
-Shipped robots live under ``models/<name>/robot.json`` and load with :func:`load_robot`.
+Shipped robots are package data under ``ftc_opt/models/<name>/robot.json`` (found with
+:mod:`importlib.resources`, so they load from an installed wheel too) and load with
+:func:`load_robot`.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import sysconfig
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from importlib.resources import files
 from pathlib import Path
 
 import mujoco
@@ -31,8 +34,9 @@ from numpy.typing import NDArray
 
 from .errors import ModelError, UnknownFrameError, UnknownJointError, UnknownRobotError
 
-MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
-"""Folder of the shipped robot descriptions (``models/<name>/robot.json``)."""
+MODELS_DIR = Path(str(files("ftc_opt") / "models"))
+"""Folder of the shipped robot descriptions (``ftc_opt/models/<name>/robot.json``), package data
+of ``ftc_opt`` located with :func:`importlib.resources.files`."""
 
 _SUPPORTED_JOINTS = {
     "JointModelRX": "revolute",
@@ -278,7 +282,7 @@ class RobotModel:
 
 
 def available_robots() -> list[str]:
-    """Names of the shipped robots (folders of ``models/`` with a ``robot.json``)."""
+    """Names of the shipped robots (folders of ``ftc_opt/models/`` with a ``robot.json``)."""
     if not MODELS_DIR.is_dir():
         return []
     return sorted(p.parent.name for p in MODELS_DIR.glob("*/robot.json"))

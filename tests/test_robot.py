@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import tomllib
+from pathlib import Path
+
 import mujoco
 import numpy as np
 import pinocchio as pin
@@ -15,11 +18,24 @@ from ftc_opt.errors import (
     UnknownJointError,
     UnknownRobotError,
 )
-from ftc_opt.robot import RobotModel, available_robots, load_robot
+from ftc_opt.robot import MODELS_DIR, RobotModel, available_robots, load_robot
 
 
 def test_shipped_robots_listed() -> None:
     assert {"panda", "humanoid_arm"} <= set(available_robots())
+
+
+def test_models_are_package_data() -> None:
+    """Every file of ``ftc_opt/models`` (and ``py.typed``) is declared as package data, so a
+    wheel carries it; the models folder lives inside the package."""
+    pkg = Path(__file__).resolve().parent.parent / "ftc_opt"
+    assert pkg / "models" == MODELS_DIR
+    pyproject = pkg.parent / "pyproject.toml"
+    patterns = tomllib.loads(pyproject.read_text())["tool"]["setuptools"]["package-data"]["ftc_opt"]
+    declared = {p for pattern in patterns for p in pkg.glob(pattern)}
+    shipped = {p for p in MODELS_DIR.rglob("*") if p.is_file() and "__pycache__" not in p.parts}
+    shipped.add(pkg / "py.typed")
+    assert shipped <= declared, sorted(str(p) for p in shipped - declared)
 
 
 def test_mujoco_matches_pinocchio_dynamics(any_robot: str) -> None:
