@@ -9,16 +9,25 @@ at ``control_rate`` (500 Hz by default) against a hand reference, and steps MuJo
   controller commands; at recovery torque is applied again.
 * ``mode="locked"``: the joint is braked: zero torque and its velocity held at exactly zero (see
   *Locking* below).
+* ``mode="degraded"``: the actuator delivers only a fraction ``scale`` ∈ [0, 1) of the torque it
+  is commanded (after the ±τ_max clip), e.g. a partially demagnetised motor or a lost phase.
 
-In both modes the controller is told (oracle timing, as in the paper) that the joint is failed:
-``actuation.failed`` of the selection passed to ``compute``. The simulator follows the schedule at
-physics-step resolution; the controller learns about a change at its next tick.
+In the first two modes the controller is told (oracle timing, as in the paper) that the joint is
+failed: ``actuation.failed`` of the selection passed to ``compute``. A degraded actuator is not
+announced: no controller models a torque gain below one, so it is a disturbance they must reject.
+The simulator follows the schedule at physics-step resolution; the controller learns about a change at its next tick.
 
 After every physics step the halting rule of ``scenarios.md`` is checked: the hand (MuJoCo site
 ``ee``) more than 0.10 m from its reference at that instant, a failed joint faster than 3 rad/s,
-any joint more than 0.05 rad past its position limit, or a non-finite state. A non-finite
-command, or an :class:`~ftc_opt.errors.FtcError` raised by the controller, halts too. The loop
-never raises; a halt is recorded as ``{"t", "cause"}`` and the log is trimmed there.
+any joint more than 0.05 rad past its position limit, or a non-finite state (the speed check
+covers free, locked and degraded joints). A non-finite command or any exception raised by the
+controller or by the simulator halts too. The loop never raises; a halt is recorded as
+``{"t", "cause"}`` (a :class:`HaltCause` value), with ``"exception": {"type", "message"}`` when an
+exception ended the episode, and the log is trimmed there.
+
+The plant may differ from the controller's model (``plant``: a MuJoCo model with the same joint
+layout, e.g. perturbed masses or added friction), and the controller may see the state through a
+:class:`Sensor` (noise, quantisation) while the halting rule reads the true state.
 
 Locking. ``lock_method="exact"`` (default) applies, through ``MjData.qfrc_applied`` between
 ``mj_step1`` and ``mj_step2``, the joint-space constraint torque λ that makes the velocity of the
@@ -40,6 +49,7 @@ from __future__ import annotations
 
 import bisect
 import copy
+import enum
 import json
 import math
 import os
@@ -49,7 +59,7 @@ from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, Protocol
 
 import mujoco
 import numpy as np
@@ -59,7 +69,6 @@ from numpy.typing import ArrayLike, NDArray
 from ._validate import as_vector
 from .control import Controller
 from .errors import (
-    FtcError,
     ModelError,
     RenderError,
     SelectionError,
@@ -75,30 +84,48 @@ from .trajectories import TaskReference, Trajectory
 
 __all__ = [
     "FAILURE_MODES",
-    "HALT_CAUSES",
     "PHASES",
     "EpisodeResult",
     "FailureEvent",
     "FailureSchedule",
+    "HaltCause",
     "RenderError",
+    "Sensor",
     "SimulationError",
     "hand_position",
-    "phase_index",
     "render_episode",
     "run_episode",
 ]
 
-FAILURE_MODES: tuple[str, ...] = ("free", "locked")
+FAILURE_MODES: tuple[str, ...] = ("free", "locked", "degraded")
 """Valid ``FailureEvent.mode`` values."""
 
-HALT_CAUSES: tuple[str, ...] = (
-    "tracking_error",
-    "failed_joint_speed",
-    "joint_limit",
-    "non_finite",
-    "controller_error",
-)
-"""Halting causes; ``controller_error`` is followed by ``": <message>"`` in ``halt["cause"]``."""
+
+class HaltCause(enum.StrEnum):
+    """Why an episode halted (the value is what result files store in ``halt["cause"]``)."""
+
+    TRACKING_ERROR = "tracking_error"  # hand more than 0.10 m from its reference
+    FAILED_JOINT_SPEED = "failed_joint_speed"  # a failed or degraded joint faster than 3 rad/s
+    JOINT_LIMIT = "joint_limit"  # a joint more than 0.05 rad past a position limit
+    NON_FINITE = "non_finite"  # state or command not finite
+    CONTROLLER_ERROR = "controller_error"  # the controller raised or returned a bad command
+    SIMULATOR_ERROR = "simulator_error"  # the simulator (or the 𝓕 logging) raised
+
+
+class Sensor(Protocol):
+    """What the controller sees of the joint state (the halting rule reads the true state)."""
+
+    def reset(self) -> None:
+        """Forget any state (filters, noise streams) before an episode."""
+
+    def measure(
+        self,
+        q: NDArray[np.float64],
+        qd: NDArray[np.float64],
+        q_out: NDArray[np.float64],
+        qd_out: NDArray[np.float64],
+    ) -> None:
+        """Write the measured position (rad) and velocity (rad/s) of the true (q, q̇)."""
 
 PHASES: tuple[str, ...] = ("pre", "failure", "post")
 """Metric phases: before the first failure, from it to the last recovery, after that."""
@@ -123,14 +150,16 @@ class FailureEvent:
     """One failure of a set of joints, from ``t_fail`` until ``t_recover`` (s; None: never).
 
     ``joints`` are names or indices (one, or a sequence), resolved against the robot by
-    :class:`FailureSchedule`. ``mode`` is ``"free"`` (free-swinging) or ``"locked"`` (braked).
-    The joints have no torque for t_fail ≤ t < t_recover.
+    :class:`FailureSchedule`. ``mode`` is ``"free"`` (free-swinging), ``"locked"`` (braked) or
+    ``"degraded"`` (only the fraction ``scale`` ∈ [0, 1) of the commanded torque acts). The
+    failure holds for t_fail ≤ t < t_recover.
     """
 
     joints: str | int | Sequence[str | int]
     t_fail: float
     t_recover: float | None = None
     mode: str = "free"
+    scale: float = 0.0
 
     def __post_init__(self) -> None:
         joints = self.joints
@@ -152,6 +181,11 @@ class FailureEvent:
             object.__setattr__(self, "t_recover", float(self.t_recover))
         if self.mode not in FAILURE_MODES:
             raise UnknownNameError("failure mode", self.mode, FAILURE_MODES)
+        if not isinstance(self.scale, (int, float, np.floating)) or not 0.0 <= self.scale < 1.0:
+            raise SimulationError(f"scale must be a number in [0, 1), got {self.scale!r}")
+        if self.mode != "degraded" and self.scale != 0.0:
+            raise SimulationError(f"scale {self.scale} is only meaningful with mode='degraded'")
+        object.__setattr__(self, "scale", float(self.scale))
 
     def active(self, t: float) -> bool:
         """True when the event holds at time t (s)."""
@@ -169,15 +203,18 @@ class _Segment:
     locked: tuple[int, ...]
     failed_mask: NDArray[np.bool_]
     locked_mask: NDArray[np.bool_]
+    gain: NDArray[np.float64]  # fraction of the clipped command each actuator delivers
+    watched: tuple[int, ...]  # joints under the failed-joint speed rule (failed or degraded)
 
 
 @dataclass(frozen=True)
 class FailureSchedule:
     """Which joints have no torque (failed) and which are braked (locked) at each time.
 
-    Events may overlap; a joint is failed while any of its events holds, and locked while any of
-    its ``locked`` events holds (a brake wins over free swinging). The schedule is split into
-    constant segments at construction, so :meth:`failed_at` is a bisection that returns the same
+    Events may overlap; a joint is failed while any of its free or locked events holds, and
+    locked while any of its ``locked`` events holds (a brake wins over free swinging); a degraded
+    event scales the joint's torque by its ``scale`` (the smallest when several overlap).
+    The schedule is split into constant segments at construction, so :meth:`failed_at` is a bisection that returns the same
     :class:`~ftc_opt.selection.JointSelection` object until the next change (no allocation).
 
     Raises at construction: :class:`~ftc_opt.errors.UnknownJointError` (listing the valid names)
@@ -210,11 +247,18 @@ class FailureSchedule:
         for start in (-math.inf, *breaks):
             failed: set[int] = set()
             locked: set[int] = set()
+            gain = np.ones(k)
             for ev, idx in zip(events, joints, strict=True):
                 if math.isfinite(start) and ev.active(start):
+                    if ev.mode == "degraded":
+                        for j in idx:
+                            gain[j] = min(gain[j], ev.scale)
+                        continue
                     failed.update(idx)
                     if ev.mode == "locked":
                         locked.update(idx)
+            gain[list(failed)] = 0.0
+            watched = tuple(sorted(failed | {int(j) for j in np.flatnonzero(gain < 1.0)}))
             key = tuple(sorted(failed))
             if len(key) >= k:
                 raise SelectionError(
@@ -230,7 +274,8 @@ class FailureSchedule:
             lm[list(lk)] = True
             fm.flags.writeable = False
             lm.flags.writeable = False
-            segments.append(_Segment(start, interned[key], lk, fm, lm))
+            gain.flags.writeable = False
+            segments.append(_Segment(start, interned[key], lk, fm, lm, gain, watched))
         object.__setattr__(self, "_breaks", tuple(breaks))
         object.__setattr__(self, "_segments", tuple(segments))
 
@@ -248,9 +293,10 @@ class FailureSchedule:
         t_fail: float,
         t_recover: float | None = None,
         mode: str = "free",
+        scale: float = 0.0,
     ) -> FailureSchedule:
         """One event: ``joints`` fail at ``t_fail`` (s) and recover at ``t_recover`` (s)."""
-        return cls(robot, (FailureEvent(joints, t_fail, t_recover, mode),))
+        return cls(robot, (FailureEvent(joints, t_fail, t_recover, mode, scale),))
 
     # ------------------------------------------------------------------ queries
     def segment_index(self, t: float) -> int:
@@ -292,15 +338,6 @@ class FailureSchedule:
     def _segment(self, i: int) -> _Segment:
         return self._segments[i]
 
-
-def phase_index(t: float, bounds: tuple[float | None, float | None]) -> int:
-    """Phase of time t (s): 0 pre, 1 failure, 2 post, for :meth:`FailureSchedule.phase_bounds`."""
-    t_fail, t_rec = bounds
-    if t_fail is None or t + TIME_EPS < t_fail:
-        return 0
-    if t_rec is None or t + TIME_EPS < t_rec:
-        return 1
-    return 2
 
 
 # ---------------------------------------------------------------------- helpers
@@ -600,17 +637,18 @@ class EpisodeResult:
         |commanded torque| (N m) of the joints failed at each tick (None if no joint was failed in
         the phase); limit violations counted over (tick, joint) samples: torque when
         |τ_cmd| > tau_max (worst excess in N m), joint when q is outside [q_min, q_max] (worst
-        excess in rad; 0.0 when none). ``tick_us``: median and 99th percentile of the controller
-        time per tick (µs).
+        excess in rad; 0.0 when none). ``tick_us``: median, 99th percentile and maximum of the
+        controller time per tick (µs).
         """
         masks = self.phase_masks()
         tick = (
             {
                 "median": float(np.median(self.tick_us)),
                 "p99": float(np.percentile(self.tick_us, 99)),
+                "max": float(np.max(self.tick_us)),
             }
             if self.n_ticks
-            else {"median": None, "p99": None}
+            else {"median": None, "p99": None, "max": None}
         )
         return _jsonable(
             {
@@ -736,6 +774,8 @@ def run_episode(
     lock_method: LockMethod = "exact",
     progress: bool | None = None,
     log_path: str | Path | None = None,
+    plant: mujoco.MjModel | None = None,
+    sensor: Sensor | None = None,
 ) -> EpisodeResult:
     """Simulate one episode and return its log (see the module docstring for the rules).
 
@@ -757,6 +797,11 @@ def run_episode(
             constraints, which the model must provide) for ``mode="locked"`` events.
         progress: show a tqdm bar on stderr; None: only when ``duration`` > 5 s.
         log_path: if given, the log is also written there with :meth:`EpisodeResult.save_log`.
+        plant: the MuJoCo model simulated instead of ``robot.mj_model`` (copied, never
+            modified): same joints and motors in the same order, other inertias, friction or
+            damping allowed; the controller keeps its own model.
+        sensor: what the controller sees of (q, q̇); None: the exact state. Logs and the
+            halting rule use the true state.
 
     Raises (before the loop only): :class:`SimulationError` for invalid rates or durations,
     :class:`~ftc_opt.errors.ModelError` for a MuJoCo model the runner cannot index directly,
@@ -788,7 +833,7 @@ def run_episode(
     gfs = _resolve_gfs(robot, schedule, anticipated, gfs_index)
 
     # --- private MuJoCo model and data
-    m = copy.copy(robot.mj_model)
+    m = copy.copy(robot.mj_model if plant is None else plant)
     _check_mujoco_layout(robot, m)
     if m.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4:
         raise SimulationError("the RK4 integrator cannot be split into mj_step1/mj_step2")
@@ -802,7 +847,6 @@ def run_episode(
     # --- preallocated buffers and logs
     st = RobotState(robot)
     ref = TaskReference()
-    ref_chk = TaskReference()
     q = np.zeros(k)
     qd = np.zeros(k)
     applied = np.zeros(k)
@@ -835,25 +879,31 @@ def run_episode(
     L_locked = np.zeros((n_ticks, k), dtype=bool)
     L_us = np.zeros(n_ticks)
 
-    def halt_cause(failed_idx: tuple[int, ...], ref_x: NDArray[np.float64]) -> str | None:
-        """Halting rule at the current MuJoCo state (after mj_step1)."""
+    def halt_cause(watched: tuple[int, ...], t: float) -> HaltCause | None:
+        """Halting rule at the current true MuJoCo state (after mj_step1), reference at t."""
         np.subtract(qpos, mid, out=buf_k)
         np.abs(buf_k, out=buf_k)
         np.subtract(buf_k, thr, out=buf_k)
         past = buf_k.max()  # NaN if qpos is not finite
         vv = float(np.dot(qvel, qvel))  # inf or NaN if qvel is not finite (or absurdly large)
-        if not (past <= 0.0 and math.isfinite(vv)):
-            if not (math.isfinite(past) and math.isfinite(vv)):
-                return "non_finite"
-        np.subtract(ee_pos, ref_x, out=buf_3)
-        if float(np.dot(buf_3, buf_3)) > track2:
-            return "tracking_error"
-        for j in failed_idx:
+        if not (math.isfinite(past) and math.isfinite(vv)):
+            return HaltCause.NON_FINITE
+        trajectory.sample(t, ref)
+        np.subtract(ee_pos, ref.x, out=buf_3)
+        if not float(np.dot(buf_3, buf_3)) <= track2:
+            return HaltCause.TRACKING_ERROR
+        for j in watched:
             if abs(qvel[j]) > HALT_FAILED_JOINT_SPEED:
-                return "failed_joint_speed"
+                return HaltCause.FAILED_JOINT_SPEED
         if past > 0.0:
-            return "joint_limit"
+            return HaltCause.JOINT_LIMIT
         return None
+
+    def stop(t: float, cause: HaltCause, exc: BaseException | None = None) -> dict[str, Any]:
+        out: dict[str, Any] = {"t": round(t, 9), "cause": cause.value}
+        if exc is not None:
+            out["exception"] = {"type": type(exc).__name__, "message": str(exc)[:500]}
+        return out
 
     show = duration > 5.0 if progress is None else bool(progress)
     bar = None
@@ -870,7 +920,6 @@ def run_episode(
         )
     bar_every = max(1, n_ticks // 100)
 
-    controller.reset(q_start.copy())
     halt: dict[str, Any] | None = None
     n_logged = 0
     seg_i = -1
@@ -879,93 +928,120 @@ def run_episode(
     gfs_ns = 0
     wall0 = perf()
     step = 0
-    for i in range(n_ticks):
-        t = step * dt
+    tau: NDArray[np.float64] = np.zeros(k)
+
+    def physics_step(t: float) -> dict[str, Any] | None:
+        """mj_step1, follow the schedule, check the halting rule, mj_step2 (unless halted)."""
+        nonlocal seg_i, seg
         mujoco.mj_step1(m, d)
         si = schedule.segment_index(t)
-        if si != seg_i:
+        if si != seg_i:  # failure or recovery: the simulator follows at once
             seg_i, seg = si, schedule._segment(si)
             brake.set_locked(seg.locked)
-        trajectory.sample(t, ref)
-        cause = halt_cause(seg.failed.failed, ref.x)
+            apply(tau)
+        cause = halt_cause(seg.watched, t)
         if cause is not None:
-            halt = {"t": round(t, 9), "cause": cause}
+            return stop(t, cause)
+        brake.before_step2()
+        mujoco.mj_step2(m, d)
+        return None
+
+    def apply(cmd: NDArray[np.float64]) -> None:
+        """Clip to ±τ_max, scale by the actuators' gains (0 on failed joints), write to ctrl."""
+        np.minimum(np.maximum(cmd, neg_tau_max, out=applied), tau_max, out=applied)
+        np.multiply(applied, seg.gain, out=applied)
+        ctrl[:] = applied
+
+    try:
+        if sensor is not None:
+            sensor.reset()
+        controller.reset(q_start.copy())
+    except Exception as exc:
+        halt = stop(0.0, HaltCause.CONTROLLER_ERROR, exc)
+    i = 0
+    while halt is None and i < n_ticks:
+        t = step * dt
+        try:
+            mujoco.mj_step1(m, d)
+            si = schedule.segment_index(t)
+            if si != seg_i:
+                seg_i, seg = si, schedule._segment(si)
+                brake.set_locked(seg.locked)
+            cause = halt_cause(seg.watched, t)
+        except Exception as exc:
+            halt = stop(t, HaltCause.SIMULATOR_ERROR, exc)
             break
-        # --- control tick
-        np.copyto(q, qpos)
-        np.copyto(qd, qvel)
-        st.update(q, qd)
+        if cause is not None:
+            halt = stop(t, cause)
+            break
+        # --- control tick (the controller sees the sensed state)
+        if sensor is None:
+            np.copyto(q, qpos)
+            np.copyto(qd, qvel)
         failed = seg.failed
         t0 = perf()
         try:
-            tau = controller.compute(st, ref, failed, t)
-        except FtcError as exc:
-            halt = {"t": round(t, 9), "cause": f"controller_error: {exc}"}
+            if sensor is not None:
+                sensor.measure(qpos, qvel, q, qd)
+            st.update(q, qd)
+            cmd = controller.compute(st, ref, failed, t)
+            t1 = perf()
+            if type(cmd) is not np.ndarray:
+                cmd = np.asarray(cmd, dtype=float)
+            if cmd.shape != (k,):
+                raise SimulationError(f"command has shape {cmd.shape}, not ({k},)")
+        except Exception as exc:
+            halt = stop(t, HaltCause.CONTROLLER_ERROR, exc)
             break
-        t1 = perf()
-        if type(tau) is not np.ndarray:
-            tau = np.asarray(tau, dtype=float)
-        if tau.shape != (k,):
-            shape_msg = f"controller_error: command has shape {tau.shape}, not ({k},)"
-            halt = {"t": round(t, 9), "cause": shape_msg}
+        if not math.isfinite(float(cmd.sum())):
+            halt = stop(t, HaltCause.NON_FINITE)
             break
-        if not math.isfinite(float(tau.sum())):
-            halt = {"t": round(t, 9), "cause": "non_finite"}
-            break
+        tau = cmd
         # --- log the tick
         L_t[i] = t
-        L_q[i] = q
-        L_qd[i] = qd
+        L_q[i] = qpos
+        L_qd[i] = qvel
         L_tau[i] = tau
-        L_x[i] = st.x
+        L_x[i] = st.x if sensor is None else ee_pos  # bit-equal when q is exact
         L_xd[i] = ref.x
         L_xdd[i] = controller.xdd_star
         L_failed[i] = seg.failed_mask
         L_locked[i] = seg.locked_mask
         L_us[i] = (t1 - t0) * 1e-3
-        if gfs is not None:
-            g0 = perf()
-            L_gfs[i] = gfs.value_and_gradient(q, qd, controller.xdd_star)[0]
-            gfs_ns += perf() - g0
-        n_logged = i + 1
-        # --- apply and integrate (zero-order hold)
-        np.minimum(np.maximum(tau, neg_tau_max, out=applied), tau_max, out=applied)
-        np.copyto(applied, 0.0, where=seg.failed_mask)
-        ctrl[:] = applied
-        brake.before_step2()
-        mujoco.mj_step2(m, d)
-        step += 1
-        L_app[i] = act_force
-        for _ in range(n_sub - 1):
-            tp = step * dt
-            mujoco.mj_step1(m, d)
-            si = schedule.segment_index(tp)
-            if si != seg_i:  # failure or recovery between ticks: the simulator follows at once
-                seg_i, seg = si, schedule._segment(si)
-                brake.set_locked(seg.locked)
-                np.minimum(np.maximum(tau, neg_tau_max, out=applied), tau_max, out=applied)
-                np.copyto(applied, 0.0, where=seg.failed_mask)
-                ctrl[:] = applied
-            trajectory.sample(tp, ref_chk)
-            cause = halt_cause(seg.failed.failed, ref_chk.x)
-            if cause is not None:
-                halt = {"t": round(tp, 9), "cause": cause}
-                break
+        try:
+            if gfs is not None:
+                g0 = perf()
+                L_gfs[i] = gfs.value_and_gradient(L_q[i], L_qd[i], controller.xdd_star)[0]
+                gfs_ns += perf() - g0
+            n_logged = i + 1
+            # --- apply and integrate (zero-order hold)
+            apply(tau)
             brake.before_step2()
             mujoco.mj_step2(m, d)
             step += 1
+            L_app[i] = act_force
+            for _ in range(n_sub - 1):
+                halt = physics_step(step * dt)
+                if halt is not None:
+                    break
+                step += 1
+        except Exception as exc:
+            halt = stop(step * dt, HaltCause.SIMULATOR_ERROR, exc)
         if halt is not None:
             break
-        if bar is not None and (i + 1) % bar_every == 0:
+        i += 1
+        if bar is not None and i % bar_every == 0:
             bar.update(bar_every)
-    else:  # check the final state too
+    if halt is None:  # check the final state too
         t = step * dt
-        mujoco.mj_step1(m, d)
-        seg = schedule._segment(schedule.segment_index(t))
-        trajectory.sample(t, ref_chk)
-        cause = halt_cause(seg.failed.failed, ref_chk.x)
-        if cause is not None:
-            halt = {"t": round(t, 9), "cause": cause}
+        try:
+            mujoco.mj_step1(m, d)
+            seg = schedule._segment(schedule.segment_index(t))
+            cause = halt_cause(seg.watched, t)
+            if cause is not None:
+                halt = stop(t, cause)
+        except Exception as exc:
+            halt = stop(t, HaltCause.SIMULATOR_ERROR, exc)
     wall = (perf() - wall0) * 1e-9
     if bar is not None:
         bar.update(n_logged - bar.n)

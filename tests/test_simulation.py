@@ -357,7 +357,8 @@ def test_halt_controller_error() -> None:
     r = robot("panda")
     res = run_episode(r, RaisesAfter(r, 0.04), regulate(r, r.home), None, 0.2)
     assert res.halt is not None
-    assert res.halt["cause"] == "controller_error: solver diverged"
+    assert res.halt["cause"] == "controller_error"
+    assert res.halt["exception"]["message"] == "solver diverged"
     assert res.halt["t"] == pytest.approx(0.04)
 
 
@@ -472,7 +473,7 @@ def test_to_json_layout() -> None:
         assert set(ph["limit_violations"]) == {"torque", "joint"}
         assert set(ph["limit_violations"]["torque"]) == {"count", "worst_excess"}
         assert set(ph["limit_violations"]["joint"]) == {"count", "worst_excess_rad"}
-    assert set(doc["tick_us"]) == {"median", "p99"}
+    assert set(doc["tick_us"]) == {"median", "p99", "max"}
     assert isinstance(doc["machine"], str) and "cores" in doc["machine"]
     assert doc["commit"] is None or isinstance(doc["commit"], str)
     json.dumps(doc, allow_nan=False)
@@ -539,7 +540,9 @@ def test_halt_on_badly_shaped_command_and_progress_bar(capsys: pytest.CaptureFix
             return super().compute(st, ref, actuation, t)[:3]
 
     res = run_episode(r, Short(r), regulate(r, r.home), None, 0.02, progress=True)
-    assert res.halt == {"t": 0.0, "cause": "controller_error: command has shape (3,), not (7,)"}
+    assert res.halt is not None and res.halt["t"] == 0.0
+    assert res.halt["cause"] == "controller_error"
+    assert res.halt["exception"]["message"] == "command has shape (3,), not (7,)"
     res = run_episode(r, JointPD(r), regulate(r, r.home), None, 0.02, progress=True)
     assert res.completed and res.n_ticks == 10
     assert "panda/joint_pd" in capsys.readouterr().err
