@@ -2,7 +2,8 @@
 
 Timings quoted in ``docs/`` are only comparable on the same machine, so every result file carries
 :func:`machine_description` (CPU model, core count, OS, Python and key package versions) and
-:func:`git_commit` (short hash of the repository, when the package runs from a git checkout).
+:func:`git_commit` (short hash of the repository, when the package runs from a git checkout);
+:func:`provenance` and :func:`git_describe` add whether the work tree had uncommitted changes.
 """
 
 from __future__ import annotations
@@ -66,15 +67,22 @@ def machine_description() -> str:
     return ", ".join(parts)
 
 
-@functools.cache
-def git_commit(root: Path | None = None) -> str | None:
-    """Short git hash of HEAD of the repository at ``root`` (default :data:`REPO_ROOT`).
+def _git(root: Path | None, *args: str) -> str | None:
+    """Stdout of ``git -C <root> <args>`` (stripped), or None when git is missing, fails, or
+    ``root`` is not a git work tree.
 
-    None when git is missing or ``root`` is not inside a git work tree.
+    With ``root=None`` the folder is :data:`REPO_ROOT`, and only when it is the top of a
+    checkout (it holds ``.git``): an installed package's parent (``site-packages``) may sit
+    inside an unrelated repository, e.g. a virtual environment inside a checkout, whose commit
+    does not describe the installed code.
     """
+    if root is None:
+        if not (REPO_ROOT / ".git").exists():
+            return None
+        root = REPO_ROOT
     try:
         out = subprocess.run(
-            ["git", "-C", str(root or REPO_ROOT), "rev-parse", "--short", "HEAD"],
+            ["git", "-C", str(root), *args],
             capture_output=True,
             text=True,
             timeout=5,
@@ -82,5 +90,41 @@ def git_commit(root: Path | None = None) -> str | None:
         )
     except (OSError, subprocess.SubprocessError):
         return None
-    text = out.stdout.strip()
-    return text if out.returncode == 0 and text else None
+    return out.stdout.strip() if out.returncode == 0 else None
+
+
+@functools.cache
+def git_commit(root: Path | None = None) -> str | None:
+    """Short git hash of HEAD of the repository at ``root`` (default :data:`REPO_ROOT`).
+
+    None when git is missing or ``root`` is not inside a git work tree. Cached per process and
+    ``root``; :func:`provenance` asks git afresh.
+    """
+    return _git(root, "rev-parse", "--short", "HEAD") or None
+
+
+def provenance(root: Path | None = None) -> dict[str, str | bool | None]:
+    """The code version at ``root`` (default :data:`REPO_ROOT`) as
+    ``{"commit": <short hash>, "dirty": <bool>}``.
+
+    ``dirty`` is True when tracked files have uncommitted changes, staged or not
+    (``git status --porcelain --untracked-files=no`` is not empty); untracked files do not
+    count. Both are None outside a git checkout (or without git). Nothing is cached: the commit
+    and the work tree may change while a process runs, and the two values describe the same
+    moment.
+    """
+    commit = _git(root, "rev-parse", "--short", "HEAD") or None
+    if commit is None:
+        return {"commit": None, "dirty": None}
+    status = _git(root, "status", "--porcelain", "--untracked-files=no")
+    return {"commit": commit, "dirty": None if status is None else bool(status)}
+
+
+def git_describe(root: Path | None = None) -> str | None:
+    """The short hash of HEAD, suffixed ``-dirty`` when tracked files have uncommitted changes
+    (e.g. ``"4a6a599"`` or ``"4a6a599-dirty"``); None outside a git checkout."""
+    prov = provenance(root)
+    commit = prov["commit"]
+    if not isinstance(commit, str):
+        return None
+    return f"{commit}-dirty" if prov["dirty"] else commit
