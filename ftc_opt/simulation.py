@@ -15,7 +15,8 @@ at ``control_rate`` (500 Hz by default) against a hand reference, and steps MuJo
 In the first two modes the controller is told (oracle timing, as in the paper) that the joint is
 failed: ``actuation.failed`` of the selection passed to ``compute``. A degraded actuator is not
 announced: no controller models a torque gain below one, so it is a disturbance they must reject.
-The simulator follows the schedule at physics-step resolution; the controller learns about a change at its next tick.
+The simulator follows the schedule at physics-step resolution; the controller learns about a
+change at its next tick.
 
 After every physics step the halting rule of ``scenarios.md`` is checked: the hand (MuJoCo site
 ``ee``) more than 0.10 m from its reference at that instant, a failed joint faster than 3 rad/s,
@@ -127,6 +128,7 @@ class Sensor(Protocol):
     ) -> None:
         """Write the measured position (rad) and velocity (rad/s) of the true (q, q̇)."""
 
+
 PHASES: tuple[str, ...] = ("pre", "failure", "post")
 """Metric phases: before the first failure, from it to the last recovery, after that."""
 
@@ -214,8 +216,9 @@ class FailureSchedule:
     Events may overlap; a joint is failed while any of its free or locked events holds, and
     locked while any of its ``locked`` events holds (a brake wins over free swinging); a degraded
     event scales the joint's torque by its ``scale`` (the smallest when several overlap).
-    The schedule is split into constant segments at construction, so :meth:`failed_at` is a bisection that returns the same
-    :class:`~ftc_opt.selection.JointSelection` object until the next change (no allocation).
+    The schedule is split into constant segments at construction, so :meth:`failed_at` is a
+    bisection that returns the same :class:`~ftc_opt.selection.JointSelection` object until the
+    next change (no allocation).
 
     Raises at construction: :class:`~ftc_opt.errors.UnknownJointError` (listing the valid names)
     for a joint not in the robot, :class:`~ftc_opt.errors.SelectionError` if at some time every
@@ -337,7 +340,6 @@ class FailureSchedule:
 
     def _segment(self, i: int) -> _Segment:
         return self._segments[i]
-
 
 
 # ---------------------------------------------------------------------- helpers
