@@ -77,3 +77,18 @@ class RenderError(FtcError, RuntimeError):
 
 class MpcConfigError(FtcError, ValueError):
     """Invalid MPC settings: horizon, step, weights, solver options, reference timing."""
+
+
+class ModelFileError(ModelError):
+    """A model file ftc_opt cannot read: missing, a folder, empty, not well-formed XML, of the
+    other format (URDF given as MJCF or the reverse), or rejected by Pinocchio or MuJoCo."""
+
+
+class RobotConfigError(ModelError):
+    """A ``robot.json`` that is not valid JSON, lacks a required key, has an unknown key, or
+    holds a value of the wrong type."""
+
+
+class ArgumentTypeError(FtcError, TypeError):
+    """An argument of the wrong kind, e.g. a bare string or None where a list of joint names is
+    expected."""

@@ -22,17 +22,27 @@ import site
 import sys
 import sysconfig
 import xml.etree.ElementTree as ET
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from importlib.resources import files
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
-from .errors import ModelError, UnknownFrameError, UnknownJointError, UnknownRobotError
+from .errors import (
+    ArgumentTypeError,
+    FtcError,
+    ModelError,
+    ModelFileError,
+    RobotConfigError,
+    UnknownFrameError,
+    UnknownJointError,
+    UnknownRobotError,
+)
 
 MODELS_DIR = Path(str(files("ftc_opt") / "models"))
 """Folder of the shipped robot descriptions (``ftc_opt/models/<name>/robot.json``), package data
@@ -78,13 +88,54 @@ def resolve_package_uri(uri: str, base: Path | None = None) -> Path:
 def resolve_model_path(path: str | Path, base: Path | None = None) -> Path:
     """Resolve a model file given as a path, a ``package://`` URI, or ``erd:<path>`` (a file of
     the example-robot-data package's ``robots`` folder)."""
+    if not isinstance(path, (str, Path)):
+        raise ArgumentTypeError(
+            f"a model file is given as a path, 'package://' URI or 'erd:<path>', got {path!r}"
+        )
     text = str(path)
     if text.startswith("erd:"):
-        return resolve_package_uri("package://example-robot-data/robots/" + text[4:])
-    resolved = resolve_package_uri(text, base)
+        resolved = resolve_package_uri("package://example-robot-data/robots/" + text[4:])
+    else:
+        resolved = resolve_package_uri(text, base)
     if not resolved.exists():
-        raise ModelError(f"model file {resolved} does not exist")
+        raise ModelFileError(f"model file {resolved} does not exist")
+    if resolved.is_dir():
+        raise ModelFileError(
+            f"model path {resolved} is a folder; give the URDF (.urdf) or MJCF (.xml) file itself"
+        )
     return resolved
+
+
+_ROOT_TAG = {"URDF": "robot", "MJCF": "mujoco"}
+_LOADER = {
+    "URDF": "RobotModel.from_urdf ('urdf' in robot.json)",
+    "MJCF": "RobotModel.from_mjcf ('mjcf' in robot.json)",
+}
+
+
+def _read_model_xml(src: Path, kind: str) -> str:
+    """The text of a URDF or MJCF file (``kind``), checked to be non-empty, well-formed XML with
+    the root element of that format, so that Pinocchio and MuJoCo only see plausible input."""
+    try:
+        text = src.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise ModelFileError(f"cannot read {kind} file {src}: {e}") from e
+    if not text.strip():
+        raise ModelFileError(f"{kind} file {src} is empty")
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as e:
+        raise ModelFileError(f"{kind} file {src} is not well-formed XML: {e}") from e
+    want = _ROOT_TAG[kind]
+    if root.tag != want:
+        other = next((k for k, tag in _ROOT_TAG.items() if tag == root.tag), None)
+        hint = f"; it looks like {other}: load it with {_LOADER[other]}" if other else ""
+        article = {"URDF": "a", "MJCF": "an"}[kind]
+        raise ModelFileError(
+            f"{src} is not {article} {kind} file: its root element is <{root.tag}>, "
+            f"{article} {kind} file has <{want}>{hint}"
+        )
+    return text
 
 
 @dataclass(frozen=True)
@@ -158,13 +209,22 @@ class RobotModel:
         if isinstance(home, Mapping):
             q = np.zeros(self.nq)
             for jn, v in home.items():
-                q[self.joint_index(jn)] = float(v)
+                q[self.joint_index(jn)] = _number(v, f"home position of joint {jn!r}")
+        elif isinstance(home, (str, bytes)) or not isinstance(home, Iterable):
+            raise ArgumentTypeError(
+                f"home must be a {{joint: value}} mapping or {self.nq} values, got {home!r}"
+            )
         else:
-            q = np.asarray(home, dtype=float)
+            q = np.array([_number(v, "home position") for v in home], dtype=float)
             if q.shape != (self.nq,):
                 raise ModelError(f"home must have {self.nq} entries, got {q.shape}")
-        if np.any(q < self.q_min) or np.any(q > self.q_max):
-            raise ModelError(f"home posture {q} is outside the joint limits")
+        outside = [
+            f"{n} = {v:g} not in [{lo:g}, {hi:g}]"
+            for n, v, lo, hi in zip(self.joint_names, q, self.q_min, self.q_max, strict=True)
+            if not lo <= v <= hi
+        ]
+        if outside:
+            raise ModelError(f"home posture is outside the joint limits: {'; '.join(outside)}")
         self.home = q
         return self
 
@@ -175,12 +235,27 @@ class RobotModel:
             if 0 <= int(joint) < self.nq:
                 return int(joint)
             raise UnknownJointError(joint, [f"{i} ({n})" for i, n in enumerate(self.joint_names)])
-        if joint in self.joint_names:
-            return self.joint_names.index(str(joint))
+        if isinstance(joint, str) and joint in self.joint_names:
+            return self.joint_names.index(joint)
         raise UnknownJointError(joint, self.joint_names)
 
-    def joint_indices(self, joints: Sequence[str | int]) -> tuple[int, ...]:
-        """Indices of several joints (names or indices), in the order given."""
+    def joint_indices(self, joints: Iterable[str | int]) -> tuple[int, ...]:
+        """Indices of several joints (names or indices), in the order given.
+
+        ``joints`` is a collection (list, tuple, ...) of names or indices; a bare string, a
+        single index or None is refused rather than read as a sequence of characters.
+        """
+        valid = ", ".join(self.joint_names)
+        if isinstance(joints, (str, bytes)):
+            raise ArgumentTypeError(
+                f"joints must be a list of joint names or indices, not the string {joints!r} "
+                f"(for one joint write [{joints!r}]); valid joint names: {valid}"
+            )
+        if not isinstance(joints, Iterable):
+            raise ArgumentTypeError(
+                f"joints must be a list of joint names or indices, got {joints!r} "
+                f"(for no joint write []); valid joint names: {valid}"
+            )
         return tuple(self.joint_index(j) for j in joints)
 
     # ------------------------------------------------------------------ helpers
@@ -228,11 +303,16 @@ class RobotModel:
             timestep: MuJoCo physics step in seconds.
         """
         src = resolve_model_path(path)
-        full = pin.buildModelFromUrdf(str(src))
+        text = _read_model_xml(src, "URDF")
+        try:
+            full = pin.buildModelFromUrdf(str(src))
+        except (ValueError, RuntimeError) as e:
+            raise ModelFileError(f"Pinocchio cannot read URDF {src}: {e}") from e
         locks = _lock_map(locked_joints)
-        model = _reduce(full, locks)
+        model = _reduce(full, locks, src)
         _set_joint_params(model, armature, damping)
-        mj_model = _mujoco_from_urdf(src, model, locks, end_effector, timestep)
+        _check_torque_limits(model, src, "set <limit effort=...> of the joint in the URDF")
+        mj_model = _mujoco_from_urdf(src, text, model, locks, end_effector, timestep)
         return cls(name or src.stem, model, mj_model, end_effector, src)
 
     @classmethod
@@ -253,12 +333,23 @@ class RobotModel:
         ``actuatorfrcrange`` or an existing actuator's control range times its gear.
         """
         src = resolve_model_path(path)
-        full = pin.buildModelFromMJCF(str(src))
+        _read_model_xml(src, "MJCF")
+        try:
+            full = pin.buildModelFromMJCF(str(src))
+        except (ValueError, RuntimeError) as e:
+            raise ModelFileError(f"Pinocchio cannot read MJCF {src}: {e}") from e
         locks = _lock_map(locked_joints)
-        model = _reduce(full, locks)
-        spec = mujoco.MjSpec.from_file(str(src))
-        mj_src = spec.compile()
+        model = _reduce(full, locks, src)
+        try:
+            spec = mujoco.MjSpec.from_file(str(src))
+            mj_src = spec.compile()
+        except ValueError as e:
+            raise ModelFileError(f"MuJoCo cannot load MJCF {src}: {e}") from e
         arm = list(model.names[1:])
+        if isinstance(torque_limits, Mapping):
+            for jn in torque_limits:
+                if jn not in arm:
+                    raise UnknownJointError(jn, arm)
         for i, jn in enumerate(arm):
             jid = mujoco.mj_name2id(mj_src, mujoco.mjtObj.mjOBJ_JOINT, jn)
             if jid < 0:
@@ -275,9 +366,10 @@ class RobotModel:
             jid = mujoco.mj_name2id(mj_src, mujoco.mjtObj.mjOBJ_JOINT, jn)
             bid = mj_src.jnt_bodyid[jid]
             model.inertias[i + 1] = _subtree_static_inertia(mj_src, bid, set(arm))
+        _check_torque_limits(model, src, "pass torque_limits ('torque_limits' in robot.json)")
         for a in list(spec.actuators):
             spec.delete(a)
-        mj_model = _finish_mujoco_spec(spec, model, locks, end_effector, timestep)
+        mj_model = _finish_mujoco_spec(spec, model, locks, end_effector, timestep, src)
         return cls(name or src.stem, model, mj_model, end_effector, src)
 
 
@@ -288,44 +380,148 @@ def available_robots() -> list[str]:
     return sorted(p.parent.name for p in MODELS_DIR.glob("*/robot.json"))
 
 
-def load_robot(name: str, timestep: float = 0.001) -> RobotModel:
-    """Load a shipped robot by name (see :func:`available_robots`) or a ``robot.json`` path."""
-    cfg_path = Path(name) if name.endswith(".json") else MODELS_DIR / name / "robot.json"
-    if not cfg_path.is_file():
-        raise UnknownRobotError(name, available_robots())
-    cfg = json.loads(cfg_path.read_text())
-    source = cfg.get("urdf") or cfg.get("mjcf")
-    if source is None:
-        raise ModelError(f"{cfg_path} names neither 'urdf' nor 'mjcf'")
-    if not str(source).startswith(("erd:", "package://", "/")):
-        source = str(cfg_path.parent / source)
-    common = {
-        "end_effector": cfg["end_effector"],
-        "locked_joints": cfg.get("locked_joints") or None,
-        "name": cfg.get("name", cfg_path.parent.name),
-        "timestep": timestep,
-    }
-    if "urdf" in cfg:
-        robot = RobotModel.from_urdf(
-            source, armature=cfg.get("armature"), damping=cfg.get("damping"), **common
+_CONFIG_TYPES: dict[str, tuple[type, ...]] = {
+    "name": (str,),
+    "urdf": (str,),
+    "mjcf": (str,),
+    "end_effector": (str,),
+    "locked_joints": (dict, list, type(None)),
+    "armature": (int, float, dict, type(None)),
+    "damping": (int, float, dict, type(None)),
+    "torque_limits": (int, float, dict, type(None)),
+    "home": (dict, list),
+    "description": (str,),
+}
+"""The keys of a ``robot.json`` and the JSON types each may hold (see ftc_opt/models/README.md)."""
+
+_URDF_ONLY = ("armature", "damping")
+_MJCF_ONLY = ("torque_limits",)
+
+
+def read_robot_config(path: str | Path) -> dict[str, Any]:
+    """Read and check a ``robot.json``: valid JSON, an object with known keys of the right
+    types, exactly one of ``urdf``/``mjcf``, an ``end_effector``, and no option of the other
+    format. Raises :class:`RobotConfigError` naming the file, the key and the valid choices."""
+    cfg_path = Path(path)
+    try:
+        text = cfg_path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise RobotConfigError(f"cannot read robot description {cfg_path}: {e}") from e
+    try:
+        cfg = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise RobotConfigError(
+            f"{cfg_path} is not valid JSON: {e.msg} at line {e.lineno}, column {e.colno}"
+        ) from e
+    if not isinstance(cfg, dict):
+        raise RobotConfigError(
+            f"{cfg_path} must hold a JSON object with keys {', '.join(_CONFIG_TYPES)}; "
+            f"got a {type(cfg).__name__}"
         )
+    for key, value in cfg.items():
+        if key not in _CONFIG_TYPES:
+            raise RobotConfigError(
+                f"{cfg_path}: unknown key {key!r}; valid keys: {', '.join(_CONFIG_TYPES)}"
+            )
+        allowed = _CONFIG_TYPES[key]
+        if not isinstance(value, allowed) or (isinstance(value, bool) and bool not in allowed):
+            kinds = ", ".join("null" if t is type(None) else t.__name__ for t in allowed)
+            raise RobotConfigError(f"{cfg_path}: {key!r} must be one of ({kinds}), got {value!r}")
+    formats = [k for k in ("urdf", "mjcf") if k in cfg]
+    if len(formats) != 1:
+        raise RobotConfigError(
+            f"{cfg_path} must name exactly one model file, 'urdf' or 'mjcf'; "
+            f"got {formats or 'neither'}"
+        )
+    if "end_effector" not in cfg:
+        raise RobotConfigError(
+            f"{cfg_path} has no 'end_effector' (the name of the frame whose position is the "
+            f"task); keys given: {', '.join(cfg) or 'none'}"
+        )
+    other = _MJCF_ONLY if formats == ["urdf"] else _URDF_ONLY
+    for key in other:
+        if key in cfg:
+            raise RobotConfigError(
+                f"{cfg_path}: {key!r} is not an option of a {formats[0]!r} robot; its options "
+                f"are {', '.join(k for k in _CONFIG_TYPES if k not in other)}"
+            )
+    return cfg
+
+
+def load_robot(name: str | Path, timestep: float = 0.001) -> RobotModel:
+    """Load a shipped robot by name (see :func:`available_robots`) or a ``robot.json`` path.
+
+    The model file named in ``robot.json`` is relative to the ``robot.json`` unless it is
+    absolute, a ``package://`` URI or ``erd:<path>``. Errors raised while building the model
+    carry a note naming the ``robot.json``.
+    """
+    if isinstance(name, Path) or (isinstance(name, str) and name.endswith(".json")):
+        cfg_path = Path(name)
+    elif isinstance(name, str) and name and "/" not in name and name not in (".", ".."):
+        cfg_path = MODELS_DIR / name / "robot.json"
     else:
-        robot = RobotModel.from_mjcf(source, torque_limits=cfg.get("torque_limits"), **common)
-    if "home" in cfg:
-        robot.with_home(cfg["home"])
+        raise UnknownRobotError(name, available_robots())
+    if not cfg_path.is_file():
+        raise UnknownRobotError(str(name), available_robots())
+    cfg = read_robot_config(cfg_path)
+    source = str(cfg.get("urdf") or cfg.get("mjcf"))
+    if not source.startswith(("erd:", "package://", "/")):
+        source = str(cfg_path.parent / source)
+    end_effector = str(cfg["end_effector"])
+    locked = cfg.get("locked_joints") or None
+    robot_name = str(cfg.get("name", cfg_path.parent.name))
+    try:
+        if "urdf" in cfg:
+            robot = RobotModel.from_urdf(
+                source,
+                end_effector,
+                locked_joints=locked,
+                armature=cfg.get("armature"),
+                damping=cfg.get("damping"),
+                name=robot_name,
+                timestep=timestep,
+            )
+        else:
+            robot = RobotModel.from_mjcf(
+                source,
+                end_effector,
+                locked_joints=locked,
+                torque_limits=cfg.get("torque_limits"),
+                name=robot_name,
+                timestep=timestep,
+            )
+        if "home" in cfg:
+            robot.with_home(cfg["home"])
+    except FtcError as e:
+        e.add_note(f"while loading the robot described by {cfg_path}")
+        raise
     return robot
 
 
 # ---------------------------------------------------------------------- internals
+def _number(value: object, what: str) -> float:
+    """``value`` as a float; a :class:`ModelError` naming ``what`` if it is not a number."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ModelError(f"{what} must be a number, got {value!r}")
+    return float(value)
+
+
 def _lock_map(locked: Mapping[str, float] | Sequence[str] | None) -> dict[str, float]:
+    """Joint -> lock value; joint names alone lock at 0."""
     if locked is None:
         return {}
     if isinstance(locked, Mapping):
-        return {str(k): float(v) for k, v in locked.items()}
+        return {str(k): _number(v, f"lock value of joint {k!r}") for k, v in locked.items()}
+    if isinstance(locked, (str, bytes)) or not isinstance(locked, Iterable):
+        raise ArgumentTypeError(
+            f"locked_joints must be a list of joint names or a {{joint: value}} mapping, "
+            f"got {locked!r}"
+        )
     return {str(k): 0.0 for k in locked}
 
 
-def _reduce(full: pin.Model, locks: dict[str, float]) -> pin.Model:
+def _reduce(full: pin.Model, locks: dict[str, float], src: Path) -> pin.Model:
+    """The model with ``locks`` fixed, checked to be a chain of supported one-DoF joints."""
     names = list(full.names[1:])
     ids = []
     q_ref = pin.neutral(full)
@@ -335,7 +531,13 @@ def _reduce(full: pin.Model, locks: dict[str, float]) -> pin.Model:
         jid = full.getJointId(jn)
         if full.joints[jid].nq != 1:
             raise ModelError(f"cannot lock multi-DoF joint {jn!r}")
-        q_ref[full.joints[jid].idx_q] = val
+        iq = full.joints[jid].idx_q
+        lo, hi = float(full.lowerPositionLimit[iq]), float(full.upperPositionLimit[iq])
+        if not lo <= val <= hi:
+            raise ModelError(
+                f"lock value {val} of joint {jn!r} is outside its limits [{lo:g}, {hi:g}] in {src}"
+            )
+        q_ref[iq] = val
         ids.append(jid)
     model = pin.buildReducedModel(full, ids, q_ref) if ids else full.copy()
     for i in range(1, model.njoints):
@@ -363,11 +565,16 @@ def _per_joint(
         for jn, v in value.items():
             if jn not in names:
                 raise UnknownJointError(jn, names)
-            out[names.index(jn)] = float(v)
+            out[names.index(jn)] = _number(v, f"{what} of joint {jn!r}")
         missing = [n for n in names if n not in value]
         if missing:
             raise ModelError(f"{what} is missing joints {missing}")
         return out
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ModelError(
+            f"{what} must be a number (all joints) or a {{joint: value}} mapping over "
+            f"{', '.join(names)}; got {value!r}"
+        )
     return np.full(model.nq, float(value))
 
 
@@ -382,8 +589,24 @@ def _set_joint_params(
     damp = _per_joint(model, damping, "damping")
     if damp is not None:
         model.damping[:] = damp
-    if np.any(model.armature < 0) or np.any(model.damping < 0):
-        raise ModelError("armature and damping must be non-negative")
+    names = list(model.names[1:])
+    for what, values in (("armature", model.armature), ("damping", model.damping)):
+        bad = {n: float(v) for n, v in zip(names, values, strict=True) if not 0.0 <= v < np.inf}
+        if bad:
+            raise ModelError(f"{what} must be finite and non-negative on every joint; got {bad}")
+
+
+def _check_torque_limits(model: pin.Model, src: Path, fix: str) -> None:
+    """Every arm joint needs a positive finite torque limit (it bounds the motor's control)."""
+    bad = {
+        n: float(t)
+        for n, t in zip(model.names[1:], model.effortLimit, strict=True)
+        if not 0.0 < t < np.inf
+    }
+    if bad:
+        raise ModelError(
+            f"torque limits must be positive and finite; {src} gives {bad} (N m or N): {fix}"
+        )
 
 
 def _mj_names(m: mujoco.MjModel, obj: mujoco.mjtObj) -> list[str]:
@@ -392,10 +615,16 @@ def _mj_names(m: mujoco.MjModel, obj: mujoco.mjtObj) -> list[str]:
 
 
 def _mujoco_from_urdf(
-    src: Path, model: pin.Model, locks: dict[str, float], end_effector: str, timestep: float
+    src: Path,
+    text: str,
+    model: pin.Model,
+    locks: dict[str, float],
+    end_effector: str,
+    timestep: float,
 ) -> mujoco.MjModel:
-    """Compile the URDF with MuJoCo: resolve meshes, drop unsupported visuals (.dae)."""
-    root = ET.fromstring(src.read_text())
+    """Compile the URDF (file ``src`` with content ``text``) with MuJoCo: resolve meshes, drop
+    unsupported visuals (.dae)."""
+    root = ET.fromstring(text)
     for link in root.iter("link"):
         for tag in ("visual", "collision"):
             for el in list(link.findall(tag)):
@@ -421,8 +650,11 @@ def _mujoco_from_urdf(
         "compiler",
         {"strippath": "false", "discardvisual": "false", "fusestatic": "false", "angle": "radian"},
     )
-    spec = mujoco.MjSpec.from_string(ET.tostring(root, encoding="unicode"))
-    return _finish_mujoco_spec(spec, model, locks, end_effector, timestep)
+    try:
+        spec = mujoco.MjSpec.from_string(ET.tostring(root, encoding="unicode"))
+    except ValueError as e:
+        raise ModelFileError(f"MuJoCo cannot read URDF {src}: {e}") from e
+    return _finish_mujoco_spec(spec, model, locks, end_effector, timestep, src)
 
 
 def _finish_mujoco_spec(
@@ -431,8 +663,11 @@ def _finish_mujoco_spec(
     locks: dict[str, float],
     end_effector: str,
     timestep: float,
+    src: Path,
 ) -> mujoco.MjModel:
     """Lock joints, copy joint parameters, add motors and the end-effector site, compile."""
+    if not isinstance(end_effector, str) or not model.existFrame(end_effector):
+        raise UnknownFrameError(end_effector, [f.name for f in model.frames])
     joints_by_name = {j.name: j for j in spec.joints}
     body_of_joint: dict[str, mujoco.MjsBody] = {}
     for body in spec.bodies:
@@ -482,10 +717,7 @@ def _finish_mujoco_spec(
             ctrllimited=mujoco.mjtLimited.mjLIMITED_TRUE,
         )
     # End-effector site on the body carrying the frame's parent joint, at the frame's placement.
-    fid = model.getFrameId(end_effector) if model.existFrame(end_effector) else None
-    if fid is None:
-        raise UnknownFrameError(end_effector, [f.name for f in model.frames])
-    frame = model.frames[fid]
+    frame = model.frames[model.getFrameId(end_effector)]
     parent_joint = model.names[frame.parentJoint]
     parent_body = body_of_joint[parent_joint] if frame.parentJoint > 0 else spec.worldbody
     quat = pin.Quaternion(frame.placement.rotation).coeffs()  # x, y, z, w
@@ -499,7 +731,10 @@ def _finish_mujoco_spec(
     spec.option.timestep = timestep
     spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    mj_model = spec.compile()
+    try:
+        mj_model = spec.compile()
+    except ValueError as e:
+        raise ModelFileError(f"MuJoCo cannot compile the model of {src}: {e}") from e
     mj_arm = [
         mujoco.mj_id2name(mj_model, mujoco.mjtObj.mjOBJ_JOINT, i) for i in range(mj_model.njnt)
     ]
@@ -512,9 +747,9 @@ def _mjcf_torque_limit(
     m: mujoco.MjModel, jid: int, jn: str, torque_limits: Mapping[str, float] | float | None
 ) -> float:
     if isinstance(torque_limits, Mapping) and jn in torque_limits:
-        return float(torque_limits[jn])
-    if isinstance(torque_limits, (int, float)):
-        return float(torque_limits)
+        return _number(torque_limits[jn], f"torque limit of joint {jn!r}")
+    if torque_limits is not None and not isinstance(torque_limits, Mapping):
+        return _number(torque_limits, "torque_limits")
     if m.jnt_actfrclimited[jid]:
         return float(np.max(np.abs(m.jnt_actfrcrange[jid])))
     for a in range(m.nu):

@@ -3,6 +3,10 @@
 Following equations.md, a selection is given by the joints *outside* it (the failed or
 failure-anticipated joints); ``S`` is the ((k-u) x k) matrix of the rows of the identity for the
 joints that keep torque.
+
+A selection belongs to one robot size k; :meth:`JointSelection.of`, :meth:`JointSelection.sized`
+and :func:`as_selection` refuse one of another size (built for another robot) with a
+:class:`~ftc_opt.errors.SelectionError`.
 """
 
 from __future__ import annotations
@@ -26,6 +30,18 @@ class JointSelection:
     names: tuple[str, ...] = field(default=(), compare=False)
 
     def __post_init__(self) -> None:
+        if isinstance(self.k, bool) or not isinstance(self.k, (int, np.integer)) or self.k < 1:
+            raise SelectionError(f"a joint selection needs a joint count k >= 1, got {self.k!r}")
+        if isinstance(self.failed, (str, bytes)) or not isinstance(self.failed, Iterable):
+            raise SelectionError(f"failed must be a tuple of joint indices, got {self.failed!r}")
+        failed = tuple(self.failed)
+        if any(isinstance(i, bool) or not isinstance(i, (int, np.integer)) for i in failed):
+            raise SelectionError(
+                f"failed must hold joint indices 0..{self.k - 1}, got {failed!r} "
+                "(use JointSelection.of(robot, names) for joint names)"
+            )
+        object.__setattr__(self, "k", int(self.k))
+        object.__setattr__(self, "failed", tuple(int(i) for i in failed))
         if len(set(self.failed)) != len(self.failed):
             raise SelectionError(f"joint selection repeats joints: {self.failed}")
         if any(not 0 <= i < self.k for i in self.failed):
@@ -37,15 +53,30 @@ class JointSelection:
         object.__setattr__(self, "failed", tuple(sorted(self.failed)))
 
     @classmethod
-    def of(cls, robot: RobotModel, failed: Iterable[str | int]) -> JointSelection:
-        """Selection whose failed/anticipated joints are given by name or index."""
-        idx = robot.joint_indices(list(failed))
+    def of(cls, robot: RobotModel, failed: JointSelection | Iterable[str | int]) -> JointSelection:
+        """Selection whose failed/anticipated joints are given by name or index (a list, not a
+        bare string), or an existing selection, which must be of ``robot``'s size."""
+        if isinstance(failed, JointSelection):
+            sel = failed.sized(robot.nq, robot.name)
+            return cls(sel.k, sel.failed, tuple(robot.joint_names[i] for i in sel.failed))
+        idx = robot.joint_indices(failed)
         return cls(robot.nq, tuple(idx), tuple(robot.joint_names[i] for i in sorted(idx)))
 
     @classmethod
     def full(cls, k: int) -> JointSelection:
         """Full actuation (no failed joint)."""
         return cls(k, ())
+
+    def sized(self, k: int, robot: str | None = None) -> JointSelection:
+        """This selection, checked to cover ``k`` joints (the robot it is used with, named
+        ``robot`` in the error); raises :class:`SelectionError` otherwise."""
+        if self.k != k:
+            of = f"robot {robot!r}" if robot else "a robot"
+            raise SelectionError(
+                f"joint selection {self} is for {self.k} joints, but {of} has {k} joints "
+                f"(indices 0..{k - 1}); build it with JointSelection.of(robot, joints)"
+            )
+        return self
 
     @property
     def actuated(self) -> tuple[int, ...]:
@@ -70,3 +101,13 @@ class JointSelection:
 
     def __str__(self) -> str:
         return f"failed={list(self.names or self.failed)}"
+
+
+def as_selection(
+    robot: RobotModel, selection: JointSelection | Iterable[str | int] | None
+) -> JointSelection:
+    """A selection of ``robot``'s joints from a :class:`JointSelection` (checked to be of the
+    robot's size), joint names or indices (a list), or None (no failed joint)."""
+    if selection is None:
+        return JointSelection.full(robot.nq)
+    return JointSelection.of(robot, selection)
