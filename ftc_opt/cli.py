@@ -118,6 +118,37 @@ def _docs(args: argparse.Namespace) -> int:
     return 0
 
 
+def _campaign(args: argparse.Namespace) -> int:
+    from .campaign.distribution import load_distribution
+    from .campaign.engine import run_campaign
+    from .campaign.summary import write_summary
+    from .report import update_docs
+
+    if args.action == "run":
+        dist = load_distribution(args.campaign)
+        out = Path(args.out) / "campaigns" / dist.name
+        run_campaign(dist, out, engine=args.engine, workers=args.workers, address=args.address)
+        return 0
+    name = Path(args.campaign).stem if args.campaign.endswith(".toml") else args.campaign
+    folder = Path(args.out) / "campaigns" / name
+    summary = write_summary(folder)
+    for m, per in summary["methods"].items():
+        for robot, e in per.items():
+            lo, hi = e["ci95"]
+            print(
+                f"{robot:13s} {m:12s} survived {e['survived']:4d}/{e['n']:<4d} "
+                f"{100 * e['rate']:5.1f} % (95 % CI {100 * lo:.1f}-{100 * hi:.1f})"
+            )
+    print(
+        f"episodes {summary['episodes']}, crashed {summary['crashed']}, digest {summary['digest']}"
+    )
+    print(f"wrote {folder / 'summary.json'}")
+    if args.docs:
+        for path in update_docs(Path(args.docs), Path(args.out)):
+            print(f"updated {path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="ftc-opt", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -149,6 +180,16 @@ def build_parser() -> argparse.ArgumentParser:
     robot_method(p)
     p.add_argument("--video", help="output .mp4 path")
     p.set_defaults(func=_render)
+    p = sub.add_parser("campaign", help="fault campaigns: run PRESET|FILE.toml, or summarise NAME")
+    p.add_argument("action", choices=["run", "summary"])
+    p.add_argument(
+        "campaign", help="preset (smoke, tuning, standard) or TOML file; NAME to summarise"
+    )
+    p.add_argument("--engine", choices=["ray", "serial"], default="ray")
+    p.add_argument("--workers", type=int, default=None, help="Ray workers (default: all CPUs)")
+    p.add_argument("--address", default=None, help="join the Ray cluster at this address")
+    p.add_argument("--docs", default="docs", help="summary: docs folder to refresh ('' = none)")
+    p.set_defaults(func=_campaign)
     p = sub.add_parser("docs", help="refresh the tables of docs/*.md from results/")
     p.add_argument("--docs", default="docs")
     p.set_defaults(func=_docs)

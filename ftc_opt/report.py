@@ -160,6 +160,11 @@ def _marker_blocks(text: str) -> list[str]:
 def render_block(key: str, out_dir: Path) -> str:
     """Markdown for a block key ``<experiment>/<robot>`` or ``bench/<name>``."""
     kind, name = key.split("/", 1)
+    if kind == "campaign":
+        tables = out_dir / "campaigns" / name / "tables.md"
+        if not tables.exists():
+            return f"_{tables} missing: run `ftc-opt campaign summary {name}`_\n"
+        return tables.read_text()
     if kind == "bench":
         path = out_dir / "bench" / f"{name}.json"
         if not path.exists():

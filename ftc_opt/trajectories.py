@@ -126,3 +126,70 @@ class CosineTravel(Trajectory):
         out.xd[:] = a * w * np.sin(ph) * self.axis
         out.xdd[:] = a * w * w * np.cos(ph) * self.axis
         return out
+
+
+def _ramp_integral(u: float) -> float:
+    """∫₀ᵘ p(s) ds of the quintic ramp p(s) = 10s³ − 15s⁴ + 6s⁵, for u in [0, 1]."""
+    return 2.5 * u**4 - 3.0 * u**5 + u**6
+
+
+class Circle(Trajectory):
+    """A circle of ``radius`` (m) through x₀ in the plane spanned by ``u`` and ``v``.
+
+    x_d = c + r (cos φ u + sin φ v) with centre c = x₀ − r u, so x_d(t0) = x₀. The angular speed
+    φ̇ ramps from 0 to ω = 2π/period along the quintic ramp p(s) over ``ramp`` s and stays at ω
+    after it, so the reference starts at rest and is C² continuous:
+    φ = ω T P(τ/T) for τ = t − t0 < T (P = ∫p, P(1) = 1/2), then ω (T/2 + τ − T); φ̇ = ω p(τ/T);
+    φ̈ = ω p'(τ/T)/T. ``u`` and ``v`` are made orthonormal (Gram-Schmidt, u first).
+    """
+
+    def __init__(
+        self,
+        x0: ArrayLike,
+        radius: float,
+        period: float,
+        u: ArrayLike,
+        v: ArrayLike,
+        t0: float = 0.5,
+        ramp: float = 1.0,
+    ) -> None:
+        super().__init__(x0)
+        if not (radius > 0 and period > 0 and ramp > 0):
+            raise ValueError(
+                f"radius, period and ramp must be positive: {radius}, {period}, {ramp}"
+            )
+        uu = as_vector(u, 3, "u")
+        vv = as_vector(v, 3, "v")
+        uu = uu / np.linalg.norm(uu)
+        vv = vv - (vv @ uu) * uu
+        vv = vv / np.linalg.norm(vv)
+        self.radius, self.period, self.t0, self.ramp = (
+            float(radius),
+            float(period),
+            float(t0),
+            float(ramp),
+        )
+        self.u, self.v = uu, vv
+        self.centre = self.x0 - self.radius * uu
+
+    def sample(self, t: float, out: TaskReference) -> TaskReference:
+        tau = t - self.t0
+        if tau <= 0.0:
+            out.x[:], out.xd[:], out.xdd[:] = self.x0, 0.0, 0.0
+            return out
+        w = 2 * np.pi / self.period
+        T = self.ramp
+        if tau < T:
+            s = tau / T
+            p, dp, _ = _quintic(s)
+            phi, phid, phidd = w * T * _ramp_integral(s), w * p, w * dp / T
+        else:
+            phi, phid, phidd = w * (0.5 * T + tau - T), w, 0.0
+        c, sn = np.cos(phi), np.sin(phi)
+        r = self.radius
+        radial = c * self.u + sn * self.v
+        tangent = -sn * self.u + c * self.v
+        out.x[:] = self.centre + r * radial
+        out.xd[:] = r * phid * tangent
+        out.xdd[:] = r * phidd * tangent - r * phid * phid * radial
+        return out

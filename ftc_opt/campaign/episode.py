@@ -1,0 +1,178 @@
+"""One campaign episode: a (scenario, method) pair simulated, scored and returned as a record.
+
+:func:`run_campaign_episode` never raises: an exception while the controller is built, in the
+controller or in the simulator ends the episode as a recorded halt carrying the exception's type
+and message. The record has three parts:
+
+* ``outcome``: what happened, a deterministic function of the scenario and the code (survival,
+  halt, per-phase metrics, a SHA-256 of the logged trajectory); campaign digests hash it.
+* ``timing``: controller time per tick and wall times, which depend on the machine.
+* ``scenario``: the scenario record itself, so that a result file explains itself.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+from ..indices import GfsIndex
+from ..methods import make_controller, symbolic_dynamics
+from ..robot import RobotModel, load_robot
+from ..simulation import (
+    EpisodeResult,
+    FailureEvent,
+    FailureSchedule,
+    HaltCause,
+    hand_position,
+    run_episode,
+)
+from ..trajectories import Circle, CosineTravel, QuinticSegments, Regulation, Trajectory
+from .distribution import MotionSpec, Scenario
+from .plant import JointSensor, build_plant
+
+_ROBOTS: dict[str, RobotModel] = {}
+
+
+def campaign_robot(name: str) -> RobotModel:
+    """The robot ``name``, loaded once per process (loading is deterministic)."""
+    if name not in _ROBOTS:
+        _ROBOTS[name] = load_robot(name)
+    return _ROBOTS[name]
+
+
+def build_trajectory(motion: MotionSpec, x0: np.ndarray) -> Trajectory:
+    """The hand reference of a :class:`MotionSpec` starting at x₀ (m)."""
+    if motion.family == "hold":
+        return Regulation(x0)
+    if motion.family == "straight":
+        assert motion.amplitude is not None and motion.period is not None
+        return CosineTravel(
+            x0, motion.amplitude, motion.period, motion.t0, motion.axis or (1, 0, 0)
+        )
+    if motion.family == "circle":
+        assert motion.radius is not None and motion.period is not None
+        assert motion.axis is not None and motion.axis2 is not None
+        return Circle(x0, motion.radius, motion.period, motion.axis, motion.axis2, t0=motion.t0)
+    assert motion.displacements is not None and motion.move_duration is not None
+    return QuinticSegments(x0, motion.displacements, motion.t0, motion.move_duration)
+
+
+def build_schedule(robot: RobotModel, scenario: Scenario) -> FailureSchedule:
+    return FailureSchedule(
+        robot,
+        tuple(
+            FailureEvent(f.joint, f.t_fail, f.t_recover, f.mode, f.scale) for f in scenario.failures
+        ),
+    )
+
+
+def _log_digest(res: EpisodeResult) -> str:
+    h = hashlib.sha256()
+    for arr in (res.t, res.q, res.qd, res.tau_cmd, res.tau_applied, res.x, res.gfs):
+        h.update(np.ascontiguousarray(arr).tobytes())
+    return h.hexdigest()[:16]
+
+
+TICK_BINS = np.geomspace(1.0, 1e7, 561)
+"""Edges (µs) of the tick-time histogram: 1 µs to 10 s, 80 bins per decade (2.9 % wide)."""
+
+
+def tick_histogram(tick_us: np.ndarray) -> dict[str, int]:
+    """Sparse histogram {bin index: count} of tick times over :data:`TICK_BINS`; merged over
+    episodes it gives campaign-wide percentiles to within a bin (2.9 %)."""
+    idx = np.clip(np.searchsorted(TICK_BINS, tick_us, side="right") - 1, 0, len(TICK_BINS) - 2)
+    vals, counts = np.unique(idx, return_counts=True)
+    return {str(int(v)): int(c) for v, c in zip(vals, counts, strict=True)}
+
+
+def _phase_of(t: float, scenario: Scenario) -> str:
+    t_fail = scenario.t_first_failure
+    recs = [f.t_recover for f in scenario.failures]
+    t_rec = None if any(r is None for r in recs) else max(r for r in recs if r is not None)
+    if t + 1e-9 < t_fail:
+        return "pre"
+    if t_rec is None or t + 1e-9 < t_rec:
+        return "failure"
+    return "post"
+
+
+def _exception_halt(exc: BaseException) -> dict[str, Any]:
+    return {
+        "t": 0.0,
+        "cause": HaltCause.CONTROLLER_ERROR.value,
+        "exception": {"type": type(exc).__name__, "message": str(exc)[:500]},
+    }
+
+
+def run_campaign_episode(scenario: Scenario, method: str) -> dict[str, Any]:
+    """Simulate ``scenario`` with ``method``; the record of the module docstring."""
+    t_wall = time.perf_counter()
+    res: EpisodeResult | None = None
+    build_s = math.nan
+    try:
+        robot = campaign_robot(scenario.robot)
+        q0 = np.array(scenario.q0)
+        trajectory = build_trajectory(scenario.motion, hand_position(robot, q0))
+        schedule = build_schedule(robot, scenario)
+        plant = build_plant(robot, scenario.plant)
+        sensor = None if scenario.sensor.exact else JointSensor(scenario.sensor)
+        controller = make_controller(robot, method, list(scenario.anticipated))
+        setter = getattr(controller, "set_trajectory", None)
+        if callable(setter):  # predictive controllers (the MPC) see the reference ahead
+            setter(trajectory)
+        gfs = GfsIndex(robot, list(scenario.anticipated), dynamics=symbolic_dynamics(robot))
+        build_s = time.perf_counter() - t_wall
+        res = run_episode(
+            robot,
+            controller,
+            trajectory,
+            schedule,
+            scenario.duration,
+            gfs_index=gfs,
+            q0=q0,
+            plant=plant,
+            sensor=sensor,
+            progress=False,
+        )
+    except Exception as exc:  # building failed: the episode halts at t = 0 with the cause
+        outcome: dict[str, Any] = {
+            "survived": False,
+            "halt": _exception_halt(exc),
+            "halt_phase": "pre",
+            "phases": {"pre": None, "failure": None, "post": None},
+            "n_ticks": 0,
+            "log_sha256": None,
+        }
+        tick: dict[str, Any] = {"median": None, "p99": None, "max": None}
+        hist: dict[str, int] = {}
+    else:
+        met = res.metrics()
+        halt = met["halt"]
+        outcome = {
+            "survived": bool(met["completed"]),
+            "halt": halt,
+            "halt_phase": None if halt is None else _phase_of(float(halt["t"]), scenario),
+            "phases": met["phases"],
+            "n_ticks": res.n_ticks,
+            "log_sha256": _log_digest(res),
+        }
+        tick = met["tick_us"]
+        hist = tick_histogram(res.tick_us)
+    return {
+        "scenario_id": scenario.id,
+        "robot": scenario.robot,
+        "index": scenario.index,
+        "method": method,
+        "outcome": outcome,
+        "timing": {
+            "tick_us": tick,
+            "tick_hist": hist,
+            "build_s": build_s if math.isfinite(build_s) else None,
+            "wall_s": time.perf_counter() - t_wall,
+        },
+        "scenario": scenario.to_dict(),
+    }
