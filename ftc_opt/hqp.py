@@ -32,6 +32,7 @@ Each level's problem is built (:meth:`HierarchicalQP.build_levels`,
 
 from __future__ import annotations
 
+import hashlib
 import math
 import time
 from collections.abc import Iterable, Sequence
@@ -135,8 +136,12 @@ def _compiled_bounds(
     for m in margins:
         lb, ub = _limit_bounds(q, qd, lim[0], lim[1], lim[2], lim[3], dt, m, _CasadiOps)
         outs += [lb, ub]
-    key = abs(hash((robot.name, tuple(a_brake), dt, margins, tuple(robot.q_min)))) % 10**8
-    fun = ca.Function(f"limit_bounds_{robot.name}_{key}", [q, qd], outs)
+    # The name must be a function of the content only: it becomes the C symbol and part of the
+    # cache file name, so a salted hash() would give every process (PYTHONHASHSEED) its own.
+    digest = hashlib.sha256(robot.name.encode())
+    for v in (robot.q_min, robot.q_max, robot.v_max, a_brake, (dt, *margins)):
+        digest.update(np.ascontiguousarray(v, dtype="<f8").tobytes())
+    fun = ca.Function(f"limit_bounds_{robot.name}_{digest.hexdigest()[:12]}", [q, qd], outs)
     return FastFunction(fun)
 
 

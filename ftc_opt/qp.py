@@ -13,22 +13,91 @@ Building a problem (controllers, tests) is separate from solving it (backends). 
 
 Backends never raise on an infeasible or failed solve: they return a :class:`QpSolution` whose
 ``found`` is False and whose ``status`` says why.
+
+Reproducibility: proxsuite ships three builds of its extension (AVX-512, AVX2 and a portable
+SSE2 one) and its ``__init__`` loads the widest the CPU supports. In the AVX builds the result
+of a solve depends on where the solver's own work buffers lie in memory: the same sequence of
+problems, from the same input bytes at the same input alignment (C or Fortran order), gives
+different solutions in different processes and in repeated runs within one process, and a
+first differing bit grows over the warm-started solves into different trajectories. The likely
+mechanism is Eigen's vectorised loops, which peel scalar iterations up to the first 32/64-byte
+boundary of their operand, so that the summation order follows ``malloc``'s placement (glibc
+guarantees 16 bytes). The portable build uses 16-byte packets, which every allocation
+satisfies, and gives identical results whatever the placement; it is also faster on the small
+problems of this package (about 250 µs instead of 450 µs per solve when replaying the HQP
+levels of a humanoid-arm episode). :func:`_import_proxsuite` therefore loads the portable
+build; :data:`PROXSUITE_BUILD` names the build in use and :func:`proxsuite_is_reproducible`
+says whether it is the portable one (it is not when ``proxsuite`` or ``qpsolvers`` was
+imported before this module).
 """
 
 from __future__ import annotations
 
+import importlib
+import sys
 import time
+import types
+import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import proxsuite
-import qpsolvers
 from numpy.typing import NDArray
 
 from .errors import ShapeError, UnknownNameError
 
 Array = NDArray[np.float64]
+
+_PORTABLE_BUILD = "proxsuite.proxsuite_pywrap"
+
+
+def _import_proxsuite() -> types.ModuleType:
+    """Import proxsuite so that it loads its portable (placement-independent) build.
+
+    proxsuite's ``__init__`` picks the build by asking ``proxsuite.instructionset`` for AVX2 and
+    AVX-512 support; a stand-in module answering "no" is registered for the duration of the
+    import only, so later imports of ``proxsuite.instructionset`` get the real one. The builds
+    cannot coexist in one process (they register the same nanobind types, and a second
+    registration aborts the interpreter), so when proxsuite is already imported its build is
+    kept and a :class:`RuntimeWarning` says that solves will not be reproducible.
+    """
+    module: types.ModuleType
+    if "proxsuite" in sys.modules:
+        module = sys.modules["proxsuite"]
+    else:
+        stub = types.ModuleType("proxsuite.instructionset")
+        stub.__getattr__ = lambda name: lambda: False  # type: ignore[method-assign]
+        sys.modules["proxsuite.instructionset"] = stub
+        try:
+            module = importlib.import_module("proxsuite")
+        finally:
+            if sys.modules.get("proxsuite.instructionset") is stub:
+                del sys.modules["proxsuite.instructionset"]
+            if getattr(sys.modules.get("proxsuite"), "instructionset", None) is stub:
+                delattr(sys.modules["proxsuite"], "instructionset")
+    build = getattr(getattr(module, "_submodule", None), "__name__", "unknown")
+    if build != _PORTABLE_BUILD:
+        warnings.warn(
+            f"proxsuite was imported before ftc_opt.qp and uses its {build} build, whose results "
+            "depend on memory placement: QP solves are not reproducible bit for bit. Import "
+            "ftc_opt.qp (or any ftc_opt controller) before proxsuite or qpsolvers.",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+    return module
+
+
+proxsuite = _import_proxsuite()
+PROXSUITE_BUILD: str = getattr(getattr(proxsuite, "_submodule", None), "__name__", "unknown")
+"""Name of the proxsuite extension module in use (see the module docstring)."""
+
+# qpsolvers imports proxsuite when it is imported, so it must come after _import_proxsuite.
+import qpsolvers  # noqa: E402
+
+
+def proxsuite_is_reproducible() -> bool:
+    """True when the portable proxsuite build is in use, so solves are bit-reproducible."""
+    return PROXSUITE_BUILD == _PORTABLE_BUILD
 
 
 @dataclass
@@ -115,10 +184,10 @@ class ProxsuiteBackend(QpBackend):
     def __init__(self, eps_abs: float = 1e-7, max_iter: int = 1000) -> None:
         self.eps_abs = eps_abs
         self.max_iter = max_iter
-        self._qp: proxsuite.proxqp.dense.QP | None = None
+        self._qp: Any = None  # proxsuite.proxqp.dense.QP (the build is chosen at import)
         self._shape: tuple[int, int, int] | None = None
 
-    def _make(self, p: QpProblem) -> proxsuite.proxqp.dense.QP:
+    def _make(self, p: QpProblem) -> Any:
         qp = proxsuite.proxqp.dense.QP(p.n, p.A.shape[0], p.C.shape[0], True)
         s = qp.settings
         s.eps_abs = self.eps_abs
