@@ -159,14 +159,14 @@ def bench_solvers(
     import subprocess
     import sys
 
+    from .machine import REPO_ROOT
     from .report import update_docs
-    from .robot import MODELS_DIR
 
     indices = bench_indices(n=n)
     write_json(indices, out / "indices.json")
     hqp = bench_hqp_tick(n=n)
     write_json(hqp, out / "hqp_tick.json")
-    script = MODELS_DIR.parent / "experiments" / "bench_mpc.py"
+    script = REPO_ROOT / "experiments" / "bench_mpc.py"
     mpc_path = out / "mpc.json"
     if script.exists() and not (reuse_mpc and mpc_path.exists()):
         subprocess.run([sys.executable, str(script), "--out", str(mpc_path), *mpc_args], check=True)
@@ -178,7 +178,7 @@ def bench_solvers(
         "mpc": mpc.get("mpc", {}),
     }
     path = write_json(merged, out / "solvers.json")
-    docs = MODELS_DIR.parent / "docs"
+    docs = REPO_ROOT / "docs"
     if docs.is_dir():
         update_docs(docs, out.parent)
     return path
