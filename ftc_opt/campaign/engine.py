@@ -174,8 +174,9 @@ def _run_ray(
     started = False
     if not ray.is_initialized():
         env = {**THREAD_ENV}
-        if "FTC_OPT_CACHE" in os.environ:
-            env["FTC_OPT_CACHE"] = os.environ["FTC_OPT_CACHE"]
+        for var in ("FTC_OPT_CACHE", "PYTHONPATH"):  # the driver's cache and code, if set
+            if var in os.environ:
+                env[var] = os.environ[var]
         ray.init(
             address=address,
             num_cpus=workers if address is None else None,
