@@ -6,10 +6,32 @@ microsecond. :class:`FastFunction` wraps both: it compiles the function to a sha
 C compiler is available (keyed by a hash of the generated source, so the library is built once per
 machine), falls back to CasADi's virtual machine otherwise, and exposes the outputs as NumPy
 arrays in their natural (row-major) shape.
+
+The cache (:func:`cache_dir`) is shared by concurrent processes and must survive crashes and
+damaged files, because loading a truncated or altered shared library does not raise: it kills
+the interpreter (bus error, segmentation fault). Hence:
+
+* names come from the content: ``<function name>_<sha256 of source, flags and compiler>.so``;
+* a library is built into a uniquely named temporary file inside the cache folder (same file
+  system) and published with ``os.replace``, which is atomic and gives the published file a new
+  inode, so a process that has the previous file mapped is not disturbed, and a reader sees
+  either no file or a complete one; nothing in the cache is ever written in place;
+* every library has a sidecar ``<library>.sha256`` holding its checksum, also published with
+  ``os.replace`` (after the library); a library is loaded only after its bytes were checked
+  against the sidecar, and a missing sidecar or a mismatch means "rebuild";
+* the bytes checked are the bytes loaded: the library is first hard-linked (or, where links are
+  not possible, copied) to a private name, the private file is hashed, loaded and unlinked, so
+  a concurrent replacement of the cached file between the check and ``dlopen`` cannot slip in
+  unverified bytes.
+
+Concurrent builds of the same function are harmless: each process builds its own temporary
+file and the last ``os.replace`` wins; every published pair is consistent because a process
+only loads a library whose checksum it verified itself.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import shutil
@@ -25,6 +47,9 @@ from numpy.typing import NDArray
 from .errors import CompilationError
 
 Mode = Literal["auto", "c", "vm"]
+
+CHECKSUM_SUFFIX = ".sha256"
+"""Suffix of a library's checksum sidecar (``<name>.so.sha256``: the hex sha256 digest)."""
 
 
 def cache_dir() -> Path:
@@ -43,36 +68,136 @@ def c_compiler() -> str | None:
     return None
 
 
+def generate_source(fun: ca.Function) -> str:
+    """C source of ``fun`` (CasADi's code generator, kept in memory: no working-folder change)."""
+    gen = ca.CodeGenerator(f"{fun.name()}.c", {"with_header": False, "casadi_real": "double"})
+    gen.add(fun)
+    return str(gen.dump())
+
+
+def library_path(fun: ca.Function, flags: tuple[str, ...] = ("-O2",)) -> Path:
+    """Cache path of ``fun``'s library: a function of its source, ``flags`` and the compiler."""
+    cc = c_compiler()
+    if cc is None:
+        raise CompilationError("no C compiler found (set $CC)")
+    return _library_path(fun.name(), generate_source(fun), flags, cc)
+
+
+def _library_path(name: str, source: str, flags: tuple[str, ...], cc: str) -> Path:
+    key = hashlib.sha256((source + " ".join(flags) + cc).encode()).hexdigest()[:16]
+    return cache_dir() / f"{name}_{key}.so"
+
+
+def _sha256_file(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _recorded_checksum(lib: Path) -> str | None:
+    """The sidecar's digest, or None when it is missing or not a sha256 hex digest."""
+    try:
+        text = lib.with_name(lib.name + CHECKSUM_SUFFIX).read_text().strip()
+    except (FileNotFoundError, UnicodeDecodeError):
+        return None
+    if len(text) != 64 or any(c not in "0123456789abcdef" for c in text):
+        return None
+    return text
+
+
+def _publish(data_path: Path, final: Path) -> None:
+    os.chmod(data_path, 0o755 if final.suffix == ".so" else 0o644)
+    os.replace(data_path, final)
+
+
+def _build(name: str, source: str, flags: tuple[str, ...], cc: str, out: Path) -> Path:
+    """Build ``out`` and its sidecar atomically; return a private hard link to the new library.
+
+    The private link (same inode as the published file unless another process has replaced it
+    since) is what the caller loads: its checksum is the one just computed and written.
+    """
+    cache = out.parent
+    with tempfile.TemporaryDirectory(dir=cache, prefix=f".build-{name}-") as tmp:
+        c_file = Path(tmp) / f"{name}.c"  # a fixed name: it is recorded in the library
+        c_file.write_text(source)
+        so_tmp = Path(tmp) / f"{name}.so"
+        cmd = [cc, *flags, "-fPIC", "-shared", str(c_file), "-o", str(so_tmp), "-lm"]
+        proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp)
+        if proc.returncode != 0 or not so_tmp.is_file():
+            raise CompilationError(f"{' '.join(cmd)} failed:\n{proc.stderr[-2000:]}")
+        digest = _sha256_file(so_tmp)
+        private = _private_name(out)
+        _link_or_copy(so_tmp, private)
+        sidecar = Path(tmp) / "checksum"
+        sidecar.write_text(digest + "\n")
+        _publish(so_tmp, out)  # the library first: a sidecar never precedes its library
+        _publish(sidecar, out.with_name(out.name + CHECKSUM_SUFFIX))
+    if _sha256_file(private) != digest:  # only a copy could differ (a failing disk)
+        private.unlink(missing_ok=True)
+        raise CompilationError(f"the library built for {out.name} does not match its checksum")
+    return private
+
+
+def _private_name(out: Path) -> Path:
+    fd, name = tempfile.mkstemp(dir=out.parent, prefix=f".load-{os.getpid()}-", suffix=".so")
+    os.close(fd)
+    os.unlink(name)  # os.link needs a free name; mkstemp only reserved a unique one
+    return Path(name)
+
+
+def _link_or_copy(src: Path, dst: Path) -> None:
+    """Hard-link ``src`` to ``dst`` (same inode, no copy), or copy where links are refused."""
+    try:
+        os.link(src, dst)
+    except FileNotFoundError:
+        raise
+    except OSError:
+        shutil.copyfile(src, dst)
+
+
+def _verified_private_copy(lib: Path) -> Path | None:
+    """A private name for the cached library whose bytes match its sidecar, else None.
+
+    The cached file is linked (or copied) first and the private file is the one hashed, so the
+    bytes verified are the bytes that will be loaded even if the cached file is replaced
+    meanwhile.
+    """
+    expected = _recorded_checksum(lib)
+    if expected is None or not lib.is_file():
+        return None
+    private = _private_name(lib)
+    try:
+        _link_or_copy(lib, private)  # FileNotFoundError: removed meanwhile
+        if _sha256_file(private) == expected:
+            return private
+    except FileNotFoundError:
+        pass
+    private.unlink(missing_ok=True)
+    return None
+
+
 def compile_function(fun: ca.Function, flags: tuple[str, ...] = ("-O2",)) -> ca.Function:
     """Generate C for ``fun``, build it as a shared library (cached), and load it.
 
-    Raises :class:`CompilationError` if no compiler exists or the build fails.
+    A cached library is used only when its checksum matches its sidecar; otherwise (missing,
+    truncated, altered, or without sidecar) it is rebuilt and replaced atomically. Raises
+    :class:`CompilationError` if no compiler exists or the build fails.
     """
     cc = c_compiler()
     if cc is None:
         raise CompilationError("no C compiler found (set $CC)")
     name = fun.name()
-    with tempfile.TemporaryDirectory() as tmp:
-        cwd = os.getcwd()
-        try:
-            os.chdir(tmp)
-            src_name = fun.generate(f"{name}.c", {"with_header": False, "casadi_real": "double"})
-        finally:
-            os.chdir(cwd)
-        source = (Path(tmp) / src_name).read_text()
-    key = hashlib.sha256((source + " ".join(flags) + cc).encode()).hexdigest()[:16]
-    out = cache_dir() / f"{name}_{key}.so"
-    if not out.exists():
-        with tempfile.TemporaryDirectory() as tmp:
-            c_file = Path(tmp) / f"{name}.c"
-            c_file.write_text(source)
-            so_tmp = Path(tmp) / out.name
-            cmd = [cc, *flags, "-fPIC", "-shared", str(c_file), "-o", str(so_tmp), "-lm"]
-            proc = subprocess.run(cmd, capture_output=True, text=True)
-            if proc.returncode != 0:
-                raise CompilationError(f"{' '.join(cmd)} failed:\n{proc.stderr[-2000:]}")
-            shutil.move(str(so_tmp), out)  # atomic publish into the cache
-    return ca.external(name, str(out))
+    source = generate_source(fun)
+    out = _library_path(name, source, flags, cc)
+    private = _verified_private_copy(out) or _build(name, source, flags, cc, out)
+    try:
+        return ca.external(name, str(private))
+    finally:
+        # The loader keeps the mapping (and the inode) alive; the name is no longer needed.
+        with contextlib.suppress(FileNotFoundError):
+            private.unlink()
 
 
 class FastFunction:

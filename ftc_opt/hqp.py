@@ -124,10 +124,10 @@ def joint_limit_acceleration_bounds(
     return np.asarray(lb, dtype=np.float64), np.asarray(ub, dtype=np.float64)
 
 
-def _compiled_bounds(
+def _bounds_function(
     robot: RobotModel, a_brake: Array, dt: float, margins: tuple[float, float]
-) -> FastFunction:
-    """(q, q̇) -> (lb, ub) of the task level and of the self-motion levels, compiled."""
+) -> ca.Function:
+    """(q, q̇) -> (lb, ub) of the task level and of the self-motion levels, symbolic."""
     k = robot.nq
     q = ca.SX.sym("q", k)
     qd = ca.SX.sym("qd", k)
@@ -141,8 +141,14 @@ def _compiled_bounds(
     digest = hashlib.sha256(robot.name.encode())
     for v in (robot.q_min, robot.q_max, robot.v_max, a_brake, (dt, *margins)):
         digest.update(np.ascontiguousarray(v, dtype="<f8").tobytes())
-    fun = ca.Function(f"limit_bounds_{robot.name}_{digest.hexdigest()[:12]}", [q, qd], outs)
-    return FastFunction(fun)
+    return ca.Function(f"limit_bounds_{robot.name}_{digest.hexdigest()[:12]}", [q, qd], outs)
+
+
+def _compiled_bounds(
+    robot: RobotModel, a_brake: Array, dt: float, margins: tuple[float, float]
+) -> FastFunction:
+    """:func:`_bounds_function`, compiled."""
+    return FastFunction(_bounds_function(robot, a_brake, dt, margins))
 
 
 def _sqrt_psd(W: Array) -> Array:
