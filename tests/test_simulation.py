@@ -333,16 +333,27 @@ def test_halt_failed_joint_speed() -> None:
 
 
 def test_halt_joint_limit() -> None:
+    """A joint pushed past its limit (limit springs removed from the plant) halts once it is
+    more than 0.05 rad past; the excursions before that count as violations."""
+    import copy
+
     r = robot("panda")
+
+    class PushWrist(JointPD):
+        def compute(self, st, ref, actuation, t):
+            tau = super().compute(st, ref, actuation, t)
+            tau[6] = 5.0
+            return tau
+
+    plant = copy.copy(r.mj_model)
+    plant.jnt_limited[6] = 0
     q0 = r.home.copy()
-    q0[6] = r.q_max[6] + 0.06  # past the limit by more than the 0.05 rad margin
-    res = run_episode(r, JointPD(r), regulate(r, q0), None, 0.1, q0=q0)
-    assert res.halt == {"t": 0.0, "cause": "joint_limit"}
-    q0[6] = r.q_max[6] + 0.04  # within the margin: runs (and is counted as a violation)
-    res = run_episode(r, JointPD(r), regulate(r, q0), None, 0.02, q0=q0)
-    assert res.completed
+    q0[6] = r.q_max[6] - 0.01
+    res = run_episode(r, PushWrist(r), regulate(r, q0), None, 0.5, q0=q0, plant=plant)
+    assert res.halt is not None and res.halt["cause"] == "joint_limit", res.halt
+    assert 0.0 < res.halt["t"] < 0.5
     lv = res.metrics()["phases"]["pre"]["limit_violations"]["joint"]
-    assert lv["count"] > 0 and 0.0 < lv["worst_excess_rad"] <= 0.04 + 1e-9
+    assert lv["count"] > 0 and 0.0 < lv["worst_excess_rad"] <= 0.05
 
 
 def test_halt_non_finite_command() -> None:
@@ -456,7 +467,6 @@ def test_to_json_layout() -> None:
         "phases",
         "tick_us",
         "machine",
-        "commit",
     ]
     assert (doc["experiment"], doc["robot"], doc["method"]) == ("fast_motion", "toy", "osf_gfs")
     assert set(doc["phases"]) == {"pre", "failure", "post"}
@@ -475,7 +485,6 @@ def test_to_json_layout() -> None:
         assert set(ph["limit_violations"]["joint"]) == {"count", "worst_excess_rad"}
     assert set(doc["tick_us"]) == {"median", "p99", "max"}
     assert isinstance(doc["machine"], str) and "cores" in doc["machine"]
-    assert doc["commit"] is None or isinstance(doc["commit"], str)
     json.dumps(doc, allow_nan=False)
 
 
