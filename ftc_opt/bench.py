@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from . import atomic
 from .indices import GfsIndex
 from .machine import machine_description
 from .robot import load_robot
@@ -173,8 +174,8 @@ def bench_solvers(
     mpc = json.loads(mpc_path.read_text()) if mpc_path.exists() else {}
     merged = {
         "machine": machine_description(),
-        "indices": {k: v for k, v in indices.items() if k != "machine"},
-        "hqp_tick": {k: v for k, v in hqp.items() if k != "machine"},
+        "indices": {k: v for k, v in indices.items() if k not in _STAMP},
+        "hqp_tick": {k: v for k, v in hqp.items() if k not in _STAMP},
         "mpc": mpc.get("mpc", {}),
     }
     path = write_json(merged, out / "solvers.json")
@@ -184,10 +185,14 @@ def bench_solvers(
     return path
 
 
+_STAMP = ("machine", "commit", "dirty")  # file-level keys, not benchmark entries
+
+
 def write_json(data: dict[str, Any], path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(data, indent=2) + "\n")
-    return path
+    """Stamp the code's provenance (``commit``, ``dirty``) and write ``data`` atomically."""
+    from .machine import provenance
+
+    return atomic.write_json(path, {**data, **provenance()})
 
 
 def main(argv: list[str] | None = None) -> int:

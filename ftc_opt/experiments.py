@@ -1,4 +1,4 @@
-"""The paper's experiments rebuilt for MuJoCo (``shared/spec/scenarios.md``).
+"""The paper's experiments rebuilt for MuJoCo (scenarios and result layout below).
 
 =============== ==========================================================================
 ``table1``       regulate the start hand position while minimising the index, no failure;
@@ -9,22 +9,33 @@
                  q2 fails at 6 s, recovers at 20 s (paper Fig. 5-6)
 =============== ==========================================================================
 
-Each run writes ``results/<experiment>/<robot>/<method>.json`` (layout of scenarios.md) and a
-compressed log ``<method>.npz`` beside it (not committed; figures are drawn from it).
+Each run writes ``results/<experiment>/<robot>/<method>.json`` and a compressed log
+``<method>.npz`` beside it (not committed; figures are drawn from it). A result file holds
+``experiment``, ``robot``, ``method``, ``completed``, ``halt`` (``{"t", "cause"}`` or null),
+``phases`` (``pre``/``failure``/``post`` metrics, :mod:`ftc_opt.sim.metrics`), ``tick_us``,
+``machine``, then the provenance of the code that produced it: ``commit`` (short hash) and
+``dirty`` (uncommitted changes to tracked files), from :func:`ftc_opt.machine.provenance`.
+Every file is written atomically (:mod:`ftc_opt.atomic`).
+
+Before running, :func:`check_outputs` refuses an output folder that cannot be written and, from
+a dirty work tree, overwriting result files that git tracks (committed results must come from a
+committed version of the code) unless ``allow_dirty``.
 """
 
 from __future__ import annotations
 
-import json
-from collections.abc import Callable, Sequence
+import subprocess
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .errors import UnknownNameError
+from . import atomic
+from .errors import FtcError, UnknownNameError
 from .indices import GfsIndex
+from .machine import provenance
 from .methods import EXTRA_METHODS, METHODS, make_controller, symbolic_dynamics
 from .robot import RobotModel, load_robot
 from .simulation import EpisodeResult, FailureSchedule, hand_position, run_episode
@@ -76,6 +87,82 @@ def result_path(out_dir: Path, experiment: str, robot: str, method: str, ext: st
     return out_dir / experiment / robot / f"{method}.{ext}"
 
 
+class DirtyTreeError(FtcError, RuntimeError):
+    """Committed result files would be overwritten by a run of uncommitted code."""
+
+
+class MissingLogError(FtcError, FileNotFoundError):
+    """An episode log (``.npz``) that a figure or a video needs has not been written."""
+
+
+def planned_outputs(
+    experiment: str, robots: Sequence[str], methods: Sequence[str], out_dir: Path
+) -> list[Path]:
+    """Every file :func:`run_experiment` writes for these robots and methods (figures too)."""
+    from .figures import figure_paths
+
+    paths: list[Path] = []
+    for rname in robots:
+        for method in methods:
+            tags = [f"{method}_q{j + 1}" for j in TABLE1_JOINTS] if experiment == "table1" else []
+            paths.append(result_path(out_dir, experiment, rname, method, "json"))
+            paths += [result_path(out_dir, experiment, rname, n, "npz") for n in tags or [method]]
+        paths += figure_paths(experiment, rname, out_dir)
+    return paths
+
+
+def tracked_files(paths: Iterable[Path]) -> list[Path]:
+    """The ``paths`` that git tracks in the repository holding them (none outside a checkout)."""
+    existing = [p for p in paths if p.exists()]
+    if not existing:
+        return []
+    tracked: list[Path] = []
+    for folder in sorted({p.parent for p in existing}):
+        names = [p.name for p in existing if p.parent == folder]
+        try:
+            out = subprocess.run(
+                ["git", "ls-files", "-z", "--", *names],
+                cwd=folder,
+                capture_output=True,
+                text=True,
+                timeout=30,
+                check=False,
+            )
+        except (OSError, subprocess.SubprocessError):
+            return []
+        if out.returncode == 0:
+            tracked += [folder / n for n in out.stdout.split("\0") if n]
+    return tracked
+
+
+def check_outputs(
+    experiments: Sequence[str],
+    robots: Sequence[str],
+    methods: Sequence[str],
+    out_dir: Path,
+    allow_dirty: bool = False,
+) -> Path:
+    """Check before any episode runs that the results can be written where asked.
+
+    Raises :class:`~ftc_opt.atomic.OutputPathError` if ``out_dir`` is not a writable folder
+    (it is created if missing), and :class:`DirtyTreeError` if the work tree of the code has
+    uncommitted changes and the run would overwrite files git tracks, unless ``allow_dirty``.
+    """
+    out = atomic.check_output_dir(out_dir)
+    if allow_dirty or not provenance()["dirty"]:
+        return out
+    planned = [p for e in experiments for p in planned_outputs(e, robots, methods, out)]
+    committed = tracked_files(planned)
+    if committed:
+        shown = ", ".join(str(p) for p in committed[:5])
+        more = f" and {len(committed) - 5} more" if len(committed) > 5 else ""
+        raise DirtyTreeError(
+            f"the code has uncommitted changes and the run would overwrite committed results "
+            f"({shown}{more}); commit first, choose another --out, or pass --allow-dirty"
+        )
+    return out
+
+
 def _check(experiment: str, methods: Sequence[str]) -> None:
     if experiment not in EXPERIMENTS:
         raise UnknownNameError("experiment", experiment, EXPERIMENTS)
@@ -95,7 +182,6 @@ def run_failure_scenario(
     schedule = FailureSchedule.single(robot, [jn], scenario.t_fail, scenario.t_recover)
     gfs = GfsIndex(robot, [jn], dynamics=symbolic_dynamics(robot))
     log = result_path(out_dir, scenario.name, robot.name, method, "npz")
-    log.parent.mkdir(parents=True, exist_ok=True)
     trajectory = scenario.trajectory(x0)
     _give_preview(controller, trajectory)
     res = run_episode(
@@ -172,7 +258,6 @@ def run_table1(robot: RobotModel, method: str, out_dir: Path) -> dict[str, Any]:
         gfs = GfsIndex(robot, [jn], dynamics=symbolic_dynamics(robot))
         tag = f"q{joint + 1}"
         log = result_path(out_dir, "table1", robot.name, f"{method}_{tag}", "npz")
-        log.parent.mkdir(parents=True, exist_ok=True)
         _give_preview(controller, Regulation(x0))
         res = run_episode(
             robot,
@@ -196,8 +281,9 @@ def run_table1(robot: RobotModel, method: str, out_dir: Path) -> dict[str, Any]:
 
 
 def _write(data: dict[str, Any], path: Path) -> dict[str, Any]:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(data, indent=2, default=_json_default) + "\n")
+    """Stamp the provenance of the code (``commit``, ``dirty``) and write ``data`` atomically."""
+    data.update(provenance())
+    atomic.write_json(path, data, default=_json_default)
     return data
 
 
@@ -218,8 +304,13 @@ def run_experiment(
     progress: bool | None = None,
     echo: Callable[[str], None] = print,
 ) -> list[dict[str, Any]]:
-    """Run ``experiment`` for every robot and method; write result files and figures."""
+    """Run ``experiment`` for every robot and method; write result files and figures.
+
+    ``out_dir`` is checked (created if missing) before the first episode:
+    :class:`~ftc_opt.atomic.OutputPathError` if it is not a writable folder.
+    """
     _check(experiment, methods)
+    atomic.check_output_dir(out_dir)
     out: list[dict[str, Any]] = []
     for rname in robots:
         robot = load_robot(rname)

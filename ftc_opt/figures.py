@@ -14,7 +14,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from .simulation import EpisodeResult
+from .atomic import atomic_open
+from .sim import EpisodeResult
 
 COLORS = {
     "osf": "tab:gray",
@@ -25,6 +26,23 @@ COLORS = {
     "hqp_gfs": "tab:red",
     "mpc_gfs": "tab:purple",
 }
+
+
+FAILURE_FIGURES = ("figure_tracking.png", "figure_error_torque.png")
+TABLE1_FIGURE = "figure_table1.png"
+
+
+def figure_paths(experiment: str, robot: str, out_dir: Path) -> list[Path]:
+    """The figure files :func:`plot_experiment` writes for ``experiment`` on ``robot``."""
+    names = (TABLE1_FIGURE,) if experiment == "table1" else FAILURE_FIGURES
+    return [out_dir / experiment / robot / n for n in names]
+
+
+def _save(fig: plt.Figure, path: Path) -> None:
+    """Write ``fig`` as a PNG atomically and close it."""
+    with atomic_open(path, "wb") as f:
+        fig.savefig(f, dpi=110, format="png")
+    plt.close(fig)
 
 
 def _load(out_dir: Path, experiment: str, robot: str, name: str) -> EpisodeResult | None:
@@ -78,9 +96,8 @@ def plot_failure_experiment(
     ax.set_xlabel("t [s]")
     _shade(ax, any_run)
     fig.tight_layout()
-    paths = [out_dir / experiment / robot / "figure_tracking.png"]
-    fig.savefig(paths[0], dpi=110)
-    plt.close(fig)
+    paths = figure_paths(experiment, robot, out_dir)
+    _save(fig, paths[0])
 
     fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     for m, r in runs.items():
@@ -96,9 +113,7 @@ def plot_failure_experiment(
     for ax in axes:
         _shade(ax, any_run)
     fig.tight_layout()
-    paths.append(out_dir / experiment / robot / "figure_error_torque.png")
-    fig.savefig(paths[1], dpi=110)
-    plt.close(fig)
+    _save(fig, paths[1])
     return paths
 
 
@@ -123,10 +138,9 @@ def plot_table1(robot: str, methods: Sequence[str], out_dir: Path) -> list[Path]
         return []
     axes[0, 0].legend(fontsize=8)
     fig.tight_layout()
-    path = out_dir / "table1" / robot / "figure_table1.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return [path]
+    paths = figure_paths("table1", robot, out_dir)
+    _save(fig, paths[0])
+    return paths
 
 
 def plot_experiment(

@@ -12,6 +12,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from . import atomic
 from .experiments import SCENARIOS, run_experiment
 from .machine import machine_description
 
@@ -27,7 +28,7 @@ def load_results(out_dir: Path, experiment: str, robot: str) -> dict[str, dict[s
 
 
 def beats(a: dict[str, Any], b: dict[str, Any]) -> bool:
-    """scenarios.md's rule: does result ``a`` beat the baseline ``b`` on the same scenario?
+    """Does result ``a`` beat the baseline ``b`` on the same scenario?
 
     a beats b when it completes where b halts; or, both completing, has lower RMS error during
     failure and lower mean 𝓕 (failure phase) with no more limit violations; or, both halting,
@@ -128,7 +129,8 @@ def write_report(robot: str, methods: Sequence[str], out_dir: Path) -> Path:
         "",
         f"Scenario: {sc.duration:.0f} s; 3 s regulation with index minimisation, then 20 cm cosine "
         f"travel along x every 4 s; q2 fails (free-swinging) at t = {sc.t_fail:.0f} s and recovers "
-        f"at t = {sc.t_recover:.0f} s. Halting rule and metrics: `shared/spec/scenarios.md`.",
+        f"at t = {sc.t_recover:.0f} s. Halting rule and metrics: `ftc_opt/sim/halting.py`, "
+        "`ftc_opt/sim/metrics.py`.",
         "",
         f"Machine: {machine_description()}",
         "",
@@ -145,10 +147,7 @@ def write_report(robot: str, methods: Sequence[str], out_dir: Path) -> Path:
         f"`results/comparison/{robot}/<method>.json`.",
         "",
     ]
-    path = out_dir / "report" / f"{robot}.md"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("\n".join(md))
-    return path
+    return atomic.write_text(out_dir / "report" / f"{robot}.md", "\n".join(md))
 
 
 def _marker_blocks(text: str) -> list[str]:
@@ -236,6 +235,6 @@ def update_docs(docs: Path, out_dir: Path = Path("results")) -> list[Path]:
 
             new = pattern.sub(fill, new)
         if new != text:
-            md.write_text(new)
+            atomic.write_text(md, new)
             changed.append(md)
     return changed
