@@ -5,13 +5,19 @@ ftc-opt run comparison --robot panda --method osf_gfs hqp_gfs
 ftc-opt run table1                     # every robot, every method
 ftc-opt static-table                   # static GFS minimisation (hand fixed), q4 and q6
 ftc-opt bench indices|hqp
-ftc-opt render comparison --robot humanoid_arm --method osf --out swing.mp4
+ftc-opt render comparison --robot humanoid_arm --method osf --out results --video swing.mp4
+
+--out (the results folder, default results) may be given before or after the subcommand; every
+file a command writes goes under it (a relative --video too). `run` refuses to overwrite result
+files that git tracks while the code has uncommitted changes, unless --allow-dirty. `render`
+draws an episode from its log (<out>/<experiment>/<robot>/<method>.npz); if the log is missing
+it says so, and runs that one episode first only with --run.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
+import os
 import sys
 from pathlib import Path
 
@@ -21,10 +27,13 @@ from .errors import FtcError
 
 
 def _static_table(args: argparse.Namespace) -> int:
+    from . import atomic
     from .indices import GfsIndex
+    from .machine import provenance
     from .posture import minimise_static_index
     from .robot import load_robot
 
+    folder = atomic.check_output_dir(Path(args.out) / "static_table")
     out: dict[str, object] = {}
     print(
         f"{'robot':13s} {'joint':16s} {'F start':>10s} {'F min':>10s} {'g start':>9s} {'g min':>9s}"
@@ -52,25 +61,26 @@ def _static_table(args: argparse.Namespace) -> int:
                 f"{res.gravity_torque0[0]:9.3f} {res.gravity_torque[0]:9.2e} {res.hand_drift:10.1e}"
             )
         out[rname] = rows
-    path = Path(args.out) / "static_table" / "static_table.json"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(out, indent=2) + "\n")
+    out.update(provenance())
+    path = atomic.write_json(folder / "static_table.json", out)
     print(f"wrote {path}")
     return 0
 
 
 def _run(args: argparse.Namespace) -> int:
-    from .experiments import EXPERIMENTS, ROBOTS, run_experiment
+    from .errors import UnknownNameError
+    from .experiments import EXPERIMENTS, ROBOTS, check_outputs, run_experiment
     from .methods import all_methods
 
+    if args.experiment != "all" and args.experiment not in EXPERIMENTS:
+        raise UnknownNameError("experiment", args.experiment, [*EXPERIMENTS, "all"])
     names = EXPERIMENTS if args.experiment == "all" else (args.experiment,)
+    robots = args.robot or ROBOTS
+    methods = args.method or all_methods()
+    out = check_outputs(names, robots, methods, Path(args.out), allow_dirty=args.allow_dirty)
     for name in names:
         run_experiment(
-            name,
-            robots=args.robot or ROBOTS,
-            methods=args.method or all_methods(),
-            out_dir=Path(args.out),
-            figures=not args.no_figures,
+            name, robots=robots, methods=methods, out_dir=out, figures=not args.no_figures
         )
     return 0
 
@@ -94,17 +104,28 @@ def _bench(args: argparse.Namespace) -> int:
 
 
 def _render(args: argparse.Namespace) -> int:
-    from .experiments import result_path, run_experiment
+    from .atomic import check_output_dir
+    from .errors import UnknownNameError
+    from .experiments import SCENARIOS, MissingLogError, result_path, run_experiment
     from .robot import load_robot
-    from .simulation import EpisodeResult, render_episode
+    from .sim import EpisodeResult, render_episode
 
+    if args.experiment not in SCENARIOS:  # table1 logs are per anticipated joint, not per method
+        raise UnknownNameError("experiment to render", args.experiment, SCENARIOS)
     robot_name = args.robot[0] if args.robot else "humanoid_arm"
     method = args.method[0] if args.method else "osf"
-    log = result_path(Path(args.out), args.experiment, robot_name, method, "npz")
+    out = Path(args.out)
+    log = result_path(out, args.experiment, robot_name, method, "npz")
     if not log.exists():
-        run_experiment(args.experiment, [robot_name], [method], Path(args.out), figures=False)
+        if not args.run:
+            raise MissingLogError(
+                f"no episode log {log} to render: run `ftc-opt run {args.experiment} --robot "
+                f"{robot_name} --method {method} --out {out}` first, or pass --run to run it now"
+            )
+        run_experiment(args.experiment, [robot_name], [method], out, figures=False)
     res = EpisodeResult.load_log(log)
-    dest = Path(args.video or f"{args.experiment}_{robot_name}_{method}.mp4")
+    dest = out / (args.video or result_path(Path(), args.experiment, robot_name, method, "mp4"))
+    check_output_dir(dest.parent)
     render_episode(load_robot(robot_name), res, dest)
     print(f"video: {dest}")
     return 0
@@ -156,29 +177,47 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--out", default="results", help="results folder (default: results)")
     sub = ap.add_subparsers(dest="command", required=True)
 
+    def out_option(p: argparse.ArgumentParser) -> None:
+        # after the subcommand too; SUPPRESS keeps the top-level value when not given here
+        p.add_argument("--out", default=argparse.SUPPRESS, help="results folder (default: results)")
+
     def robot_method(p: argparse.ArgumentParser) -> None:
         p.add_argument("--robot", nargs="+", help="robot names (default: all shipped)")
         p.add_argument("--method", nargs="+", help="method names (default: all)")
 
     p = sub.add_parser("report", help="main job: comparison on the default robot + report")
     robot_method(p)
+    out_option(p)
     p.set_defaults(func=_report)
     p = sub.add_parser("run", help="run one experiment (table1, fast_motion, comparison, all)")
     p.add_argument("experiment")
     robot_method(p)
+    out_option(p)
     p.add_argument("--no-figures", action="store_true")
+    p.add_argument(
+        "--allow-dirty",
+        action="store_true",
+        help="overwrite result files git tracks even though the code has uncommitted changes",
+    )
     p.set_defaults(func=_run)
     p = sub.add_parser("static-table", help="static GFS minimisation with the hand fixed")
     p.add_argument("--robot", nargs="+")
+    out_option(p)
     p.set_defaults(func=_static_table)
-    p = sub.add_parser("bench", help="benchmarks writing results/bench/<name>.json")
+    p = sub.add_parser("bench", help="benchmarks writing <out>/bench/<name>.json")
     p.add_argument("name", choices=["indices", "hqp", "solvers"])
-    p.add_argument("--reuse-mpc", action="store_true", help="solvers: keep results/bench/mpc.json")
+    p.add_argument("--reuse-mpc", action="store_true", help="solvers: keep <out>/bench/mpc.json")
+    out_option(p)
     p.set_defaults(func=_bench)
     p = sub.add_parser("render", help="render an episode to MP4 (headless, EGL)")
-    p.add_argument("experiment")
+    p.add_argument("experiment", help="fast_motion or comparison")
     robot_method(p)
-    p.add_argument("--video", help="output .mp4 path")
+    out_option(p)
+    p.add_argument(
+        "--video",
+        help="output .mp4 path, relative to --out (default <experiment>/<robot>/<method>.mp4)",
+    )
+    p.add_argument("--run", action="store_true", help="run the episode first if it has no log")
     p.set_defaults(func=_render)
     p = sub.add_parser("campaign", help="fault campaigns: run PRESET|FILE.toml, or summarise NAME")
     p.add_argument("action", choices=["run", "summary"])
@@ -192,13 +231,39 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_campaign)
     p = sub.add_parser("docs", help="refresh the tables of docs/*.md from results/")
     p.add_argument("--docs", default="docs")
+    out_option(p)
     p.set_defaults(func=_docs)
     return ap
+
+
+_MUJOCO_GL_ACCEPTED = frozenset(
+    {"", "disable", "disabled", "off", "false", "0", "enable", "enabled", "on", "true", "1"}
+    | {"glfw", "glx", "egl", "osmesa"}
+)
+"""``MUJOCO_GL`` values with which ``import mujoco`` succeeds on Linux."""
+
+
+def _import_mujoco_without_gl() -> None:
+    """Import MuJoCo so that an unknown ``MUJOCO_GL`` cannot break commands that never render.
+
+    ``import mujoco`` selects its OpenGL backend from ``MUJOCO_GL`` and raises on a value it
+    does not know. If the value is such, MuJoCo is imported with the backend disabled and the
+    variable is restored; ``render`` then reports the bad value as a RenderError.
+    """
+    value = os.environ.get("MUJOCO_GL")
+    if value is None or value.strip().lower() in _MUJOCO_GL_ACCEPTED or "mujoco" in sys.modules:
+        return
+    os.environ["MUJOCO_GL"] = "disable"
+    try:
+        import mujoco  # noqa: F401
+    finally:
+        os.environ["MUJOCO_GL"] = value
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     np.set_printoptions(precision=4, suppress=True)
+    _import_mujoco_without_gl()
     try:
         return int(args.func(args))
     except FtcError as exc:
