@@ -1,4 +1,4 @@
-"""Failure-susceptibility indices (equations.md [12]-[15]).
+"""Failure-susceptibility indices: the GFS 𝓕 (paper eqs. [12]-[13]) and the FS f_g ([14]-[15]).
 
 Every index here is a weighted sum of squares of a residual vector r(q, q̇, ẍ*),
 
@@ -18,6 +18,7 @@ anticipated joints (a Schur complement of A⁻¹), so only an α x α block of A
 
 from __future__ import annotations
 
+import math
 import re
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -28,7 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ._validate import as_matrix, as_vector
 from .compiled import FastFunction, Mode
-from .errors import SelectionError, ShapeError
+from .errors import ModelError, SelectionError, ShapeError
 from .robot import RobotModel
 from .selection import JointSelection
 from .state import RobotState
@@ -56,6 +57,18 @@ def chol_solve(A: ca.SX, B: ca.SX) -> ca.SX:
     return ca.horzcat(*cols)
 
 
+SINGULAR_DAMPING = 1e-3
+"""Relative damping δ of :func:`damped_inverse` (a fraction of the mean eigenvalue)."""
+
+
+def damped_inverse(X: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(X + δ I)⁻¹ for a symmetric positive semi-definite X, δ = SINGULAR_DAMPING · tr(X) / n
+    (at least the smallest normal float): finite where X is singular."""
+    n = X.shape[0]
+    delta = SINGULAR_DAMPING * max(float(np.trace(X)) / n, np.finfo(float).tiny)
+    return np.asarray(np.linalg.inv(X + delta * np.eye(n)), dtype=np.float64)
+
+
 def _psd(W: NDArray[np.float64], name: str) -> NDArray[np.float64]:
     if not np.allclose(W, W.T, atol=1e-12):
         raise ShapeError(f"{name} must be symmetric")
@@ -75,6 +88,7 @@ class IndexEvaluation:
     dr_dq: NDArray[np.float64]
     dr_dqd: NDArray[np.float64]
     dr_dxdd: NDArray[np.float64]
+    status: str = "ok"  # "ok", or why a fallback was used (see GfsIndex.evaluate)
 
 
 class QuadraticIndex:
@@ -233,11 +247,17 @@ def _task_terms(dyn: SymbolicDynamics, q: ca.SX, qd: ca.SX) -> dict[str, ca.SX]:
 
 
 class GfsIndex(QuadraticIndex):
-    """Generalized failure-susceptibility 𝓕 = ẍ_fᵀ W_𝓕 ẍ_f (equations.md [12]-[13]).
+    """Generalized failure-susceptibility 𝓕 = ẍ_fᵀ W_𝓕 ẍ_f (paper eqs. [12]-[13]).
 
-    ẍ_f = ẍ_f1 + ẍ_f2 (m/s^2) with q̈* = J̄ (ẍ* − J̇q̇),
+    ẍ_f = ẍ_f1 + ẍ_f2 (m/s^2) with q̈* = J̄ (ẍ* − J̇q̇), J̄ = A⁻¹ Jᵀ Λ, Λ = (J A⁻¹ Jᵀ)⁻¹,
     ẍ_f1 = J (I − Šᵀ Š) q̈*, ẍ_f2 = −J A⁻¹ (I − Šᵀ S̄̌ᵀ)(b + g), for the anticipated joints
     outside Š. ``weight`` is W_𝓕 (3 x 3, PSD, default identity); 𝓕 is in (m/s^2)^2.
+
+    The 3-D hand task needs at least 3 joints (else Λ never exists: :class:`ModelError` at
+    construction). Where the hand Jacobian J loses rank (a fully stretched or folded arm) Λ does
+    not exist either: the compiled path returns NaN there, and :meth:`evaluate` falls back to
+    the damped inverse (J A⁻¹ Jᵀ + δ I)⁻¹, δ = :data:`SINGULAR_DAMPING` · tr(J A⁻¹ Jᵀ) / 3, with
+    central-difference derivatives, and says so in ``status``.
     """
 
     kind = "gfs"
@@ -250,7 +270,67 @@ class GfsIndex(QuadraticIndex):
         mode: Mode = "auto",
         dynamics: SymbolicDynamics | None = None,
     ) -> None:
+        if robot.nq < 3:
+            raise ModelError(
+                f"the GFS needs at least 3 joints for the 3-D hand task (J A⁻¹ Jᵀ is 3 x 3 and "
+                f"must be invertible); {robot.name} has {robot.nq}: {list(robot.joint_names)}"
+            )
         super().__init__(robot, anticipated, weight, 3, mode, dynamics)
+
+    def evaluate(
+        self, q: ArrayLike, qd: ArrayLike, xdd_star: ArrayLike = (0.0, 0.0, 0.0)
+    ) -> IndexEvaluation:
+        """As :meth:`QuadraticIndex.evaluate`; at a singular hand Jacobian (NaN from the compiled
+        path) the damped fallback of the class docstring, with ``status`` saying so."""
+        ev = super().evaluate(q, qd, xdd_star)
+        if math.isfinite(ev.value):
+            return ev
+        return self._damped_evaluation(
+            as_vector(q, self.k, "q"), as_vector(qd, self.k, "qd"), as_vector(xdd_star, 3, "xdd")
+        )
+
+    def _damped_evaluation(
+        self, q: NDArray[np.float64], qd: NDArray[np.float64], xdd: NDArray[np.float64]
+    ) -> IndexEvaluation:
+        st = RobotState(self.robot)
+
+        def residual(*args: NDArray[np.float64]) -> NDArray[np.float64]:
+            q_, qd_, x_ = args
+            st.update(q_, qd_)
+            return self.numeric_residual(st, x_, damped=True)
+
+        r = residual(q, qd, xdd)
+        h = 1e-6
+
+        def jac(which: int, n: int) -> NDArray[np.float64]:
+            out = np.zeros((3, n))
+            for i in range(n):
+                args_p = [q.copy(), qd.copy(), xdd.copy()]
+                args_m = [q.copy(), qd.copy(), xdd.copy()]
+                args_p[which][i] += h
+                args_m[which][i] -= h
+                out[:, i] = (residual(*args_p) - residual(*args_m)) / (2 * h)
+            return out
+
+        dr_dq, dr_dqd, dr_dxdd = jac(0, self.k), jac(1, self.k), jac(2, 3)
+        Wr = self.W @ r
+        st.update(q, qd)
+        sv = np.linalg.svd(st.J, compute_uv=False)
+        return IndexEvaluation(
+            value=float(r @ Wr),
+            residual=r,
+            grad_q=2.0 * dr_dq.T @ Wr,
+            grad_qd=2.0 * dr_dqd.T @ Wr,
+            dr_dq=dr_dq,
+            dr_dqd=dr_dqd,
+            dr_dxdd=dr_dxdd,
+            status=(
+                f"singular: the hand Jacobian has singular values {np.round(sv, 9).tolist()} at "
+                f"q = {np.round(q, 6).tolist()}; 𝓕 from the damped inverse of J A⁻¹ Jᵀ "
+                f"(δ = {SINGULAR_DAMPING:g} x its mean eigenvalue), derivatives by central "
+                "differences"
+            ),
+        )
 
     def residual_expression(self, q: ca.SX, qd: ca.SX, xdd: ca.SX) -> ca.SX:
         t = _task_terms(self.dynamics, q, qd)
@@ -266,11 +346,12 @@ class GfsIndex(QuadraticIndex):
         return ca.mtimes(JF, qdd_star[F] - uF)
 
     def numeric_residual(
-        self, st: RobotState, xdd_star: NDArray[np.float64]
+        self, st: RobotState, xdd_star: NDArray[np.float64], damped: bool = False
     ) -> NDArray[np.float64]:
+        """ẍ_f by the paper's formulas; ``damped``: Λ from the damped inverse (class docstring)."""
         Ainv = st.A_inv
         J = st.J
-        Lam = np.linalg.inv(J @ Ainv @ J.T)
+        Lam = damped_inverse(J @ Ainv @ J.T) if damped else np.linalg.inv(J @ Ainv @ J.T)
         Jbar = Ainv @ J.T @ Lam
         qdd_star = Jbar @ (xdd_star - st.Jdqd)
         Sc = self.selection.S
@@ -282,7 +363,7 @@ class GfsIndex(QuadraticIndex):
 
 
 class FsIndex(QuadraticIndex):
-    """Failure-susceptibility (equations.md [14]-[15]).
+    """Failure-susceptibility (paper eqs. [14]-[15]).
 
     Joint space (default): f_g = gᵀ W_f g with W_f = diag(w) on the anticipated joints; the
     residual is g restricted to them and ``weight`` is that α x α diagonal block (N m)^2.

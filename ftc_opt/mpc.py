@@ -535,7 +535,23 @@ class GfsMPC:
         self.n_ref = 9 * (N_ + 1)
         self.np_ = self.n_ref + 3 + 7 + k
         self._build_graph()
-        self._solver = self._build_solver(solver_options or {})
+        if solver_options is not None and not (
+            isinstance(solver_options, dict) and all(isinstance(key, str) for key in solver_options)
+        ):
+            raise MpcConfigError(
+                f"solver_options must be a dict of option names to values, got {solver_options!r}"
+            )
+        try:
+            self._solver = self._build_solver(solver_options or {})
+        except RuntimeError as exc:  # CasADi rejects an unknown option or a mistyped value
+            if not solver_options:
+                raise
+            detail = " ".join(line.strip() for line in str(exc).splitlines()[:6] if line.strip())
+            raise MpcConfigError(
+                f"solver_options {solver_options!r} rejected by the {solver!r} solver: {detail} "
+                f"(valid nlpsol options: casadi.nlpsol_options(); plugin options are prefixed, "
+                f"e.g. 'ipopt.max_iter')"
+            ) from exc
         # warm start memory
         self._w_prev: Array | None = None
         self._lam_g_prev: Array | None = None

@@ -1,6 +1,6 @@
 """The paper's controllers: operational-space formulation (OSF) with self-motion torques.
 
-Before a failure (all joints actuated), equations.md [16]:
+Before a failure (all joints actuated), the paper's eq. [16]:
 
     Γ = Jᵀ Λ (ẍ* − J̇q̇) + Nᵀ Γ_f + b + g,                       Nᵀ = I − Jᵀ J̄ᵀ
 
@@ -20,18 +20,26 @@ Self-motion torque Γ_f (one :class:`SelfMotion` per method):
 * :class:`IndexGradient` with the GFS (``osf_gfs``): Γ_f = −k_𝓕 ∂𝓕/∂q − d q̇, the gradient either
   exact (compiled CasADi) or by forward differences with Pinocchio as in the paper; q̇ and ẍ*
   are held fixed while differentiating in q.
+
+Singular postures. Where the hand Jacobian loses rank (a fully stretched arm) Λ = (J A⁻¹ Jᵀ)⁻¹
+does not exist; there the controller uses the damped inverse (J A⁻¹ Jᵀ + δ I)⁻¹ (and the same for
+M_a W⁻¹ M_aᵀ under failure; δ of :func:`~ftc_opt.indices.damped_inverse`) instead of failing,
+and an index whose value or gradient is not finite contributes no gradient torque. Either case
+is reported in ``status`` (``"ok"`` otherwise) and counted in ``singular_ticks``. The 3-D hand
+task needs at least 3 joints (:class:`~ftc_opt.errors.ModelError` at construction).
 """
 
 from __future__ import annotations
 
+import math
 from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
 from .control import Controller, TaskGains
-from .errors import UnknownNameError
-from .indices import QuadraticIndex
+from .errors import ModelError, UnknownNameError
+from .indices import QuadraticIndex, damped_inverse
 from .operational import OperationalSpace, UnderactuatedSpace
 from .robot import RobotModel
 from .selection import JointSelection
@@ -100,6 +108,7 @@ class IndexGradient(SelfMotion):
         self._scratch = RobotState(index.robot)
         self._out = np.zeros(index.k)
         self.value = 0.0
+        self.finite = True  # False when the last index value or gradient was not finite
 
     def torque(self, st: RobotState, xdd_star: NDArray[np.float64]) -> NDArray[np.float64]:
         if self.gradient == "exact":
@@ -107,11 +116,41 @@ class IndexGradient(SelfMotion):
         else:
             value, grad = self.index.fd_gradient(self._scratch, st.q, st.qd, xdd_star, self.fd_step)
         self.value = value
+        self.finite = math.isfinite(value) and math.isfinite(float(grad.sum()))
+        if not self.finite:  # singular posture: no gradient torque, damping only
+            self._out[:] = 0.0
+            self._out -= self.damping * st.qd
+            return self._out
         np.multiply(-self.gain, grad, out=self._out)
         if np.isfinite(self.max_torque):
             np.clip(self._out, -self.max_torque, self.max_torque, out=self._out)
         self._out -= self.damping * st.qd
         return self._out
+
+
+def damped_spaces(
+    st: RobotState, actuation: JointSelection
+) -> tuple[OperationalSpace, UnderactuatedSpace | None]:
+    """:class:`OperationalSpace` and (under failure) :class:`UnderactuatedSpace` with the damped
+    inverse of :func:`~ftc_opt.indices.damped_inverse` for Λ and (M_a W⁻¹ M_aᵀ)⁻¹: finite where
+    the hand Jacobian is singular."""
+    Ainv = st.A_inv
+    AinvJT = Ainv @ st.J.T
+    Lam = damped_inverse(st.J @ AinvJT)
+    Jbar = AinvJT @ Lam
+    mu = np.asarray(Jbar.T @ st.b - Lam @ st.Jdqd, dtype=np.float64)
+    NT = np.eye(st.k) - st.J.T @ Jbar.T
+    osf = OperationalSpace(Lam, Jbar, mu, Jbar.T @ st.g, NT)
+    if not actuation.failed:
+        return osf, None
+    S = actuation.S
+    W = S @ Ainv @ S.T
+    Winv = np.linalg.inv(W)  # W is a principal block of A⁻¹: always invertible
+    SbarT = Winv @ S @ Ainv
+    Ma = Jbar.T @ S.T
+    Ma_pinv = Winv @ Ma.T @ damped_inverse(Ma @ Winv @ Ma.T)
+    NaT = np.eye(S.shape[0]) - Ma_pinv @ Ma
+    return osf, UnderactuatedSpace(S, W, SbarT, S.T @ SbarT, Ma, Ma_pinv, NaT)
 
 
 class OsfController(Controller):
@@ -124,9 +163,16 @@ class OsfController(Controller):
         gains: TaskGains | None = None,
         name: str = "osf",
     ) -> None:
+        if robot.nq < 3:
+            raise ModelError(
+                f"the operational-space controller needs at least 3 joints for the 3-D hand "
+                f"task; {robot.name} has {robot.nq}: {list(robot.joint_names)}"
+            )
         super().__init__(robot, gains)
         self.self_motion = self_motion or NoSelfMotion(robot.nq)
         self.name = name
+        self.status = "ok"
+        self.singular_ticks = 0
         if isinstance(self.self_motion, IndexGradient):
             self.anticipated = self.self_motion.index.selection
         self._a = np.zeros(3)
@@ -137,12 +183,21 @@ class OsfController(Controller):
         xdd = self.task_acceleration(st, ref)
         np.subtract(xdd, st.Jdqd, out=self._a)
         gamma_f = self.self_motion.torque(st, xdd)
-        osf = OperationalSpace.of(st)
+        try:
+            osf = OperationalSpace.of(st)
+            ua = UnderactuatedSpace.of(st, actuation, osf) if actuation.failed else None
+            self.status = "ok"
+        except np.linalg.LinAlgError:
+            osf, ua = damped_spaces(st, actuation)
+            self.status = "singular: damped inverse of J A⁻¹ Jᵀ (hand Jacobian lost rank)"
+            self.singular_ticks += 1
+        if isinstance(self.self_motion, IndexGradient) and not self.self_motion.finite:
+            self.status = f"{self.self_motion.index.kind} not finite: no gradient torque"
+            self.singular_ticks += 1
         F = osf.Lambda @ self._a
-        if not actuation.failed:
+        if ua is None:
             self.tau[:] = st.J.T @ F + osf.NT @ gamma_f + st.h
             return self.tau
-        ua = UnderactuatedSpace.of(st, actuation, osf)
         act = list(actuation.actuated)
         self.tau[:] = 0.0
         self.tau[act] = ua.Ma_pinv @ F + ua.NaT @ gamma_f[act] + ua.SbarT @ st.h
