@@ -15,6 +15,7 @@
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -52,15 +53,17 @@ def gains_for(robot: RobotModel) -> MethodGains:
     return GAINS.get(robot.name, MethodGains())
 
 
-_DYN_CACHE: dict[int, SymbolicDynamics] = {}
+_DYNAMICS: weakref.WeakKeyDictionary[RobotModel, SymbolicDynamics] = weakref.WeakKeyDictionary()
+"""SymbolicDynamics per live RobotModel; an entry goes with its robot (the dynamics only hold
+a weak reference back to it)."""
 
 
 def symbolic_dynamics(robot: RobotModel) -> SymbolicDynamics:
-    """One SymbolicDynamics per RobotModel (building it costs ~50 ms)."""
-    key = id(robot)
-    if key not in _DYN_CACHE:
-        _DYN_CACHE[key] = SymbolicDynamics(robot)
-    return _DYN_CACHE[key]
+    """One SymbolicDynamics per RobotModel object (building it costs ~50 ms)."""
+    dyn = _DYNAMICS.get(robot)
+    if dyn is None:
+        dyn = _DYNAMICS[robot] = SymbolicDynamics(robot)
+    return dyn
 
 
 Factory = Callable[[RobotModel, Sequence[str | int], MethodGains], Controller]

@@ -1,8 +1,9 @@
 """Joint selections: which joints have torque (S) and which are failure-anticipated (Š).
 
-Following equations.md, a selection is given by the joints *outside* it (the failed or
+As in the paper, a selection is given by the joints *outside* it (the failed or
 failure-anticipated joints); ``S`` is the ((k-u) x k) matrix of the rows of the identity for the
-joints that keep torque.
+joints that keep torque (u failed joints), so S τ are the torques that still act and
+S̄ᵀ = (S A⁻¹ Sᵀ)⁻¹ S A⁻¹ its dynamically consistent inverse.
 
 A selection belongs to one robot size k; :meth:`JointSelection.of`, :meth:`JointSelection.sized`
 and :func:`as_selection` refuse one of another size (built for another robot) with a
@@ -11,7 +12,7 @@ and :func:`as_selection` refuse one of another size (built for another robot) wi
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -94,10 +95,6 @@ class JointSelection:
         m = np.zeros(self.k, dtype=bool)
         m[list(self.failed)] = True
         return m
-
-    def with_failed(self, failed: Sequence[int]) -> JointSelection:
-        """A selection of the same size with other failed joints."""
-        return JointSelection(self.k, tuple(failed))
 
     def __str__(self) -> str:
         return f"failed={list(self.names or self.failed)}"

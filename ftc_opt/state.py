@@ -1,6 +1,6 @@
 """Per-tick numeric dynamics, computed once with Pinocchio and cached for every consumer.
 
-Symbols follow ``equations.md``: A (k x k joint-space inertia with armature), b (Coriolis and
+Symbols follow the paper: A (k x k joint-space inertia with armature), b (Coriolis and
 centrifugal torques), g (gravity torques), so that b + g is Pinocchio's ``nonLinearEffects``;
 J (3 x k translational Jacobian of the end-effector point, world-aligned axes), J̇q̇ (classical
 acceleration of that point at q̈ = 0, m/s^2), x (position, m) and ẋ = J q̇ (m/s).

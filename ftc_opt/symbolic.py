@@ -14,6 +14,7 @@ Every quantity is verified against Pinocchio's numerics in ``tests/test_symbolic
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
 import casadi as ca
@@ -87,7 +88,7 @@ class SymbolicDynamics:
 
     def __init__(self, robot: RobotModel) -> None:
         model = robot.model
-        self.robot = robot
+        self._robot = weakref.ref(robot)  # weak: caches keyed by the robot can let it go
         self.k = model.nq
         self._gravity = np.asarray(model.gravity.linear, dtype=float).copy()
         self._armature = np.asarray(model.armature, dtype=float).copy()
@@ -123,6 +124,14 @@ class SymbolicDynamics:
         self.x: ca.SX = t["x"]
         self.J: ca.SX = t["J"]
         self.Jdqd: ca.SX = t["Jdqd"]
+
+    @property
+    def robot(self) -> RobotModel:
+        """The robot these dynamics were built from (while it exists)."""
+        robot = self._robot()
+        if robot is None:
+            raise ModelError("the RobotModel these dynamics were built from no longer exists")
+        return robot
 
     # ------------------------------------------------------------------ kinematics
     def _placements(self, q: ca.SX) -> list[tuple[ca.SX, ca.SX]]:

@@ -66,9 +66,24 @@ def test_index_evaluation_validates_inputs() -> None:
         index.evaluate(np.zeros(7), np.full(7, np.nan))
 
 
-def test_all_errors_share_the_root() -> None:
-    for cls in (ShapeError, NonFiniteError, SelectionError, UnknownJointError):
-        assert issubclass(cls, FtcError)
+def test_one_except_clause_catches_every_input_error() -> None:
+    """Real bad calls, each caught by ``except FtcError`` (and by the builtin it refines)."""
+    index = gfs("panda", (3,))
+    r = robot("panda")
+    calls = [
+        (lambda: index.evaluate(np.zeros(7), np.zeros(7), np.zeros(2)), ShapeError, ValueError),
+        (lambda: index.evaluate(np.zeros(7), np.full(7, np.nan)), NonFiniteError, ValueError),
+        (lambda: JointSelection.of(r, list(r.joint_names)), SelectionError, ValueError),
+        (lambda: r.joint_indices(["nope"]), UnknownJointError, KeyError),
+    ]
+    for call, cls, builtin in calls:
+        try:
+            call()
+        except FtcError as exc:
+            assert type(exc) is cls, exc
+            assert isinstance(exc, builtin)
+        else:
+            pytest.fail(f"{cls.__name__} not raised")
 
 
 # ---------------------------------------------------------------------- robot loading
@@ -244,7 +259,23 @@ def test_selection_of_another_robot_size() -> None:
         JointSelection(7, ("panda_joint1",))  # type: ignore[arg-type]
 
 
-def test_robot_loading_errors_share_the_root() -> None:
-    for cls in (ModelFileError, RobotConfigError, ArgumentTypeError, UnknownRobotError):
-        assert issubclass(cls, FtcError)
-    assert issubclass(ModelFileError, ModelError) and issubclass(RobotConfigError, ModelError)
+def test_robot_loading_errors_are_caught_as_model_errors(tmp_path: Path) -> None:
+    """File and robot.json problems are caught by ``except ModelError``; every loading problem
+    by ``except FtcError``."""
+    bad = tmp_path / "bad.urdf"
+    bad.write_text(_urdf()[:-20])
+    cfg = _robot_json(tmp_path, {"urdf": "arm2.urdf", "end_effector": "tip", "armatures": 0.1})
+    for call, cls in (
+        (lambda: RobotModel.from_urdf(bad, "tip"), ModelFileError),
+        (lambda: load_robot(str(cfg)), RobotConfigError),
+    ):
+        with pytest.raises(ModelError) as info:
+            call()
+        assert type(info.value) is cls
+    for call, cls in (
+        (lambda: robot("humanoid_arm").joint_indices("elbow_pitch"), ArgumentTypeError),
+        (lambda: load_robot("no_such_robot"), UnknownRobotError),
+    ):
+        with pytest.raises(FtcError) as info:
+            call()
+        assert type(info.value) is cls

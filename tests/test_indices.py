@@ -124,7 +124,8 @@ def test_gfs_one_joint_closed_form(shipped: str, joint: int) -> None:
 
 
 def test_task_fs_is_static_gfs(shipped: str) -> None:
-    """FS's task variant is GFS at q̇ = 0, ẍ* = 0 (equations.md)."""
+    """FS's task variant is GFS at q̇ = 0, ẍ* = 0: then q̈* = J̄ (0 − J̇q̇) = 0 and b = 0, so
+    ẍ_f = −J A⁻¹ (I − Šᵀ S̄̌ᵀ) g = g_f."""
     g_index, f_index = gfs(shipped, (1, 3)), fs(shipped, (1, 3), True)
     for q, _, _ in random_states(shipped, 10, seed=13):
         z = np.zeros_like(q)

@@ -40,3 +40,24 @@ def test_state_terms_are_consistent_with_definitions() -> None:
     xc = st.update(q, qd).x.copy()
     np.testing.assert_allclose((xp - 2 * xc + xm) / 1e-8, st.Jdqd, atol=1e-5)
     np.testing.assert_allclose(st.A_inv @ st.A, np.eye(r.nq), atol=1e-10)
+
+
+def test_symbolic_dynamics_cache_follows_the_robot_object() -> None:
+    """One SymbolicDynamics per live RobotModel; a new robot object (even at a reused address)
+    gets its own, and the entry goes when the robot does."""
+    import gc
+
+    from ftc_opt import methods
+    from ftc_opt.robot import load_robot
+
+    r = robot("panda")
+    assert methods.symbolic_dynamics(r) is methods.symbolic_dynamics(r)
+    assert methods.symbolic_dynamics(r).robot is r
+    other = load_robot("panda")
+    dyn = methods.symbolic_dynamics(other)
+    assert dyn is not methods.symbolic_dynamics(r) and dyn.robot is other
+    n = len(methods._DYNAMICS)
+    del other
+    gc.collect()
+    assert len(methods._DYNAMICS) == n - 1
+    assert dyn.k == 7  # the expressions outlive the robot; only the back-reference is gone

@@ -145,13 +145,6 @@ class EpisodeResult:
         return np.linalg.norm(self.x - self.x_d, axis=1)
 
     @property
-    def runner_us_per_tick(self) -> float:
-        """Wall time per tick spent outside ``controller.compute`` (µs), GFS logging included."""
-        if self.n_ticks == 0:
-            return math.nan
-        return (self.wall_time_s * 1e6 - float(self.tick_us.sum())) / self.n_ticks
-
-    @property
     def realtime_factor(self) -> float:
         """Simulated seconds per wall-clock second."""
         sim = self.n_ticks / self.control_rate

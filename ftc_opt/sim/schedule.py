@@ -221,11 +221,6 @@ class FailureSchedule:
         """Indices of every joint that fails at some time, ascending."""
         return tuple(sorted({i for idx in self._indices for i in idx}))
 
-    @property
-    def breakpoints(self) -> tuple[float, ...]:
-        """Sorted times (s) at which the failed or locked set may change."""
-        return self._breaks
-
     def segment(self, i: int) -> Segment:
         """The i-th constant segment (see :meth:`segment_index`)."""
         return self._segments[i]
