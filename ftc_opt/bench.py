@@ -93,7 +93,7 @@ def bench_hqp_tick(
 ) -> dict[str, Any]:
     """Whole HQP tick: RobotState.update + HierarchicalQP.compute (bounds, GFS residual and
     Jacobians, every level solved), per robot and QP backend, along a smooth path of states."""
-    from .hqp import HierarchicalQP, HqpSettings
+    from .hqp import HqpSettings, gfs_hqp
     from .qp import available_backends
     from .selection import JointSelection
     from .trajectories import Regulation
@@ -112,7 +112,7 @@ def bench_hqp_tick(
         # its objective): one QP less per tick.
         variants.append(("proxsuite_2levels", "proxsuite", HqpSettings(regularisation_level=False)))
         for key, backend, settings in variants:
-            ctrl = HierarchicalQP(robot, [1], settings=settings, backend=backend, gfs_index=index)
+            ctrl = gfs_hqp(robot, [1], settings, backend=backend, gfs_index=index)
             ctrl.reset(robot.home)
             samples = np.empty(len(states))
             qp_us = np.empty(len(states))

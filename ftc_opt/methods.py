@@ -8,7 +8,7 @@
 ``osf_fs``      [16]/[17], FS gradient descent Γ_f = −k_f ∂f_g/∂q − d q̇
 ``osf_gfs``     [16]/[17], GFS gradient descent Γ_f = −k_𝓕 ∂𝓕/∂q − d q̇, exact gradient (compiled)
 ``osf_gfs_fd``  as ``osf_gfs`` with the paper's forward-difference gradient (Pinocchio, k + 1 evals)
-``hqp_gfs``     :class:`~ftc_opt.hqp.HierarchicalQP` (task > GFS Gauss-Newton > damping)
+``hqp_gfs``     :func:`~ftc_opt.hqp.gfs_hqp`: HierarchicalQP, hand > GFS Gauss-Newton > damping
 ``mpc_gfs``     :class:`~ftc_opt.mpc.MpcController`: GfsMPC at 50 Hz over the 500 Hz HQP
 ============== ===============================================================================
 """
@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 from .control import Controller, TaskGains
 from .errors import UnknownNameError
-from .hqp import HierarchicalQP, HqpSettings
+from .hqp import HqpSettings, gfs_hqp
 from .indices import FsIndex, GfsIndex
 from .osf import IndexGradient, NoSelfMotion, NullSpaceDamping, OsfController
 from .robot import RobotModel
@@ -97,7 +97,7 @@ def _osf_gfs_fd(robot: RobotModel, anticipated: Sequence[str | int], g: MethodGa
 
 def _hqp_gfs(robot: RobotModel, anticipated: Sequence[str | int], g: MethodGains) -> Controller:
     index = GfsIndex(robot, anticipated, dynamics=symbolic_dynamics(robot))
-    return HierarchicalQP(robot, anticipated, settings=g.hqp, gfs_index=index)
+    return gfs_hqp(robot, anticipated, g.hqp, gfs_index=index)
 
 
 def _mpc_gfs(robot: RobotModel, anticipated: Sequence[str | int], g: MethodGains) -> Controller:

@@ -102,7 +102,15 @@ from ._validate import as_vector
 from .compiled import Mode, compile_function
 from .control import Controller, TaskGains
 from .errors import CompilationError, MpcConfigError, ShapeError, UnknownNameError
-from .hqp import HierarchicalQP, HqpSettings
+from .hqp import (
+    GfsTask,
+    HandTask,
+    HierarchicalQP,
+    HqpSettings,
+    JointLimit,
+    JointTrajectoryTask,
+    Task,
+)
 from .indices import GfsIndex, chol_solve
 from .robot import RobotModel
 from .selection import JointSelection
@@ -1400,14 +1408,14 @@ class MpcController(Controller):
     constant acceleration). Between solves the controller follows the last usable plan:
 
     * ``mode="hqp"`` (default): the HQP keeps its strict hand task on level 1 and tracks the plan
-      on level 3 (its GFS level is off: the MPC is the GFS minimiser). Level 3 minimises
-      ‖q̈ + K_d q̇ − K_p (q_ref − q)‖²; setting q_ref = q_p + (q̈_p + K_d q̇_p) / K_p, with
-      (q_p, q̇_p, q̈_p) the plan at the current time, makes its target the tracking law
-      q̈ = q̈_p + K_d (q̇_p − q̇) + K_p (q_p − q), through the existing ``q_ref`` hook.
+      on the level below it (no GFS level unless ``hqp_gfs_level``: the MPC is the GFS
+      minimiser), through a :class:`~ftc_opt.hqp.JointTrajectoryTask` (:attr:`plan_task`) whose
+      target is the tracking law q̈ = q̈_p + K_d (q̇_p − q̇) + K_p (q_p − q), with (q_p, q̇_p, q̈_p)
+      the plan at the current time.
     * ``mode="alone"``: the plan's torque of the current step is applied directly (zero-order
       hold; zero on the failed joints, clipped to the limits); nothing else closes the loop.
 
-    If no solve has produced a usable plan yet, ``"hqp"`` holds the posture (q_ref = q) and
+    If no solve has produced a usable plan yet, ``"hqp"`` damps the motion (q̈ = −K_d q̇) and
     ``"alone"`` falls back to the HQP as well. Counters: ``n_solves``, ``n_unusable``,
     ``solve_ms`` (list), ``last_result``. The tick that solves includes the solve time, so the
     episode's tick-time p99 reflects the MPC (measured ~2-3 ms with the defaults).
@@ -1484,16 +1492,29 @@ class MpcController(Controller):
         base = hqp_settings or HqpSettings(task=self.gains)
         self.posture_gain = float(posture_gain)
         self.posture_damping = float(posture_damping)
-        settings = dataclasses.replace(
-            base,
-            task=self.gains,
-            gfs_level=hqp_gfs_level,
-            posture_gain=self.posture_gain,
-            damping=self.posture_damping,
+        self.plan_task = JointTrajectoryTask(
+            robot.nq, self.posture_gain, self.posture_damping, base.torque_regularisation
         )
-        self.hqp = HierarchicalQP(
-            robot, self.anticipated.failed, settings=settings, gfs_index=gfs_index
+        """The HQP's level tracking the plan (the MPC's only coupling to the HQP)."""
+        levels: list[list[Task]] = [[HandTask(base.task_levenberg, self.posture_damping)]]
+        if hqp_gfs_level:
+            index = gfs_index or GfsIndex(
+                robot, self.anticipated.failed, dynamics=self.mpc.dynamics
+            )
+            levels.append(
+                [GfsTask(index, base.preview_time, base.gfs_reduction, base.gfs_levenberg,
+                         self.posture_damping)]
+            )  # fmt: skip
+        levels.append([self.plan_task])
+        limit = JointLimit(
+            robot,
+            base.limit_dt,
+            base.brake_acceleration,
+            base.limit_margin,
+            base.self_motion_margin,
+            actuated_only=not base.failed_joint_box,
         )
+        self.hqp = HierarchicalQP(robot, levels, [limit], gains=self.gains, name="mpc_gfs.hqp")
         self.trajectory: Trajectory | None = None
         self._tick = 0
         self._plan: _Plan | None = None
@@ -1545,10 +1566,10 @@ class MpcController(Controller):
             self.tau[list(actuation.failed)] = 0.0
             return self.tau
         if plan is None:
-            self.hqp.q_ref = st.q.copy()
+            self.plan_task.clear()  # no plan yet: damp the motion, hold the posture
         else:
             qp, qdp, qddp, _ = plan.sample(t)
-            self.hqp.q_ref = qp + (qddp + self.posture_damping * qdp) / self.posture_gain
+            self.plan_task.set_target(qp, qdp, qddp)
         tau = self.hqp.compute(st, ref, actuation, t)
         self.xdd_star[:] = self.hqp.xdd_star
         self.tau[:] = tau

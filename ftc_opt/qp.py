@@ -33,6 +33,7 @@ imported before this module).
 
 from __future__ import annotations
 
+import enum
 import importlib
 import sys
 import time
@@ -151,9 +152,23 @@ class QpProblem:
         return max(v)
 
 
+class QpStatus(enum.Enum):
+    """How a solve ended."""
+
+    SOLVED = "solved"  # within tolerance
+    MAX_ITER = "max_iter"  # the iteration limit was reached first
+    PRIMAL_INFEASIBLE = "primal_infeasible"
+    DUAL_INFEASIBLE = "dual_infeasible"
+    NOT_FINITE = "not_finite"  # the solver returned NaN or infinity
+    FAILED = "failed"  # any other failure (backend error, constraint violation, ...)
+
+
 @dataclass
 class QpSolution:
-    """Outcome of one solve: ``found`` is True only for a solution within tolerance."""
+    """Outcome of one solve: ``found`` is True only for a solution within tolerance.
+
+    ``code`` is the :class:`QpStatus`; ``status`` the backend's own word for it.
+    """
 
     found: bool
     status: str
@@ -161,6 +176,7 @@ class QpSolution:
     iterations: int = 0
     solve_us: float = 0.0
     extras: dict[str, float] = field(default_factory=dict)
+    code: QpStatus = QpStatus.FAILED
 
 
 class QpBackend:
@@ -173,6 +189,12 @@ class QpBackend:
 
 
 _SOLVED = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
+_PROX_CODES = {
+    _SOLVED: QpStatus.SOLVED,
+    proxsuite.proxqp.QPSolverOutput.PROXQP_MAX_ITER_REACHED: QpStatus.MAX_ITER,
+    proxsuite.proxqp.QPSolverOutput.PROXQP_PRIMAL_INFEASIBLE: QpStatus.PRIMAL_INFEASIBLE,
+    proxsuite.proxqp.QPSolverOutput.PROXQP_DUAL_INFEASIBLE: QpStatus.DUAL_INFEASIBLE,
+}
 _STATUS_NAMES = {v: k for k, v in proxsuite.proxqp.QPSolverOutput.__members__.items()}
 
 
@@ -181,9 +203,10 @@ class ProxsuiteBackend(QpBackend):
 
     name = "proxsuite"
 
-    def __init__(self, eps_abs: float = 1e-7, max_iter: int = 1000) -> None:
+    def __init__(self, eps_abs: float = 1e-8, max_iter: int = 100, max_iter_in: int = 30) -> None:
         self.eps_abs = eps_abs
         self.max_iter = max_iter
+        self.max_iter_in = max_iter_in
         self._qp: Any = None  # proxsuite.proxqp.dense.QP (the build is chosen at import)
         self._shape: tuple[int, int, int] | None = None
 
@@ -192,7 +215,10 @@ class ProxsuiteBackend(QpBackend):
         s = qp.settings
         s.eps_abs = self.eps_abs
         s.eps_rel = 0.0
+        # Both loops are bounded: proxsuite's inner (semi-smooth Newton) iterations default to
+        # 1500 per outer iteration, so an ill-posed level could take 10⁶ iterations (seconds).
         s.max_iter = self.max_iter
+        s.max_iter_in = self.max_iter_in
         s.verbose = False
         s.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
         s.primal_infeasibility_solving = False
@@ -234,16 +260,18 @@ class ProxsuiteBackend(QpBackend):
         status = res.info.status
         ok = status == _SOLVED
         z = np.array(res.x)
+        code = _PROX_CODES.get(status, QpStatus.FAILED)
+        if ok and not np.isfinite(z).all():
+            ok, code = False, QpStatus.NOT_FINITE
         if not ok:
             self._qp = None  # a failed solve leaves a poor iterate: start the next one cold
-        elif not np.isfinite(z).all():
-            ok = False
         return QpSolution(
             found=ok,
             status=_STATUS_NAMES.get(status, "unknown"),
             z=z,
             iterations=int(res.info.iter),
             solve_us=(time.perf_counter_ns() - t0) / 1e3,
+            code=code,
         )
 
 
@@ -271,16 +299,21 @@ class QpsolversBackend(QpBackend):
         try:
             sol = qpsolvers.solve_problem(qpp, solver=self.name, **self.options)
         except Exception as exc:  # a backend crashing must not crash the control loop
-            return QpSolution(False, f"error: {exc}", np.zeros(problem.n))
+            return QpSolution(False, f"error: {exc}", np.zeros(problem.n), code=QpStatus.FAILED)
         z = sol.x if sol.x is not None else np.full(problem.n, np.nan)
-        found = bool(sol.found) and bool(np.all(np.isfinite(z)))
+        finite = bool(np.all(np.isfinite(z)))
+        found = bool(sol.found) and finite
         if found and problem.violation(z) > 1e-5:
             found = False
+        code = QpStatus.SOLVED if found else QpStatus.FAILED
+        if sol.found and not finite:
+            code = QpStatus.NOT_FINITE
         return QpSolution(
             found=found,
             status="solved" if found else "not found",
             z=np.asarray(z, dtype=float),
             solve_us=(time.perf_counter_ns() - t0) / 1e3,
+            code=code,
         )
 
 

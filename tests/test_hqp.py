@@ -1,8 +1,9 @@
-"""Hierarchical QP: every level against an independent lexicographic solve, constraints, limits.
+"""Hierarchical QP: every level against an independent lexicographic solve, constraints, limits,
+task terms against Pinocchio and finite differences, fallbacks and bounded ticks.
 
-The reference (:func:`reference_hqp`) re-implements the three levels of ``ftc_opt.hqp``'s module
-docstring from the spec alone: Γ = A q̈ + b + g eliminated, each level a QP over q̈ solved by
-DAQP called directly (an active-set solver; the library's default is proxsuite over (q̈, Γ)).
+The reference (:func:`reference_hqp`) re-implements the three levels of the ``hqp_gfs`` preset
+from their definition alone: Γ = A q̈ + b + g eliminated, each level a QP over q̈ solved by DAQP
+called directly (an active-set solver; the library's default is proxsuite).
 Each level's optimal image is unique (the task level is strictly convex in J q̈, the GFS level
 in q̈ through its Levenberg-Marquardt term, the last level in q̈), so the whole chain is unique and
 the library must reproduce it.
@@ -21,7 +22,20 @@ import pytest
 from conftest import SHIPPED, dynamics, gfs, random_states, robot
 
 from ftc_opt.errors import ShapeError
-from ftc_opt.hqp import HierarchicalQP, HqpSettings, joint_limit_acceleration_bounds
+from ftc_opt.hqp import (
+    HandTask,
+    HierarchicalQP,
+    HqpSettings,
+    HqpStatus,
+    JointDampingTask,
+    JointLimit,
+    JointTrajectoryTask,
+    PassiveJointDampingTask,
+    TaskTerms,
+    TickContext,
+    gfs_hqp,
+    joint_limit_acceleration_bounds,
+)
 from ftc_opt.indices import GfsIndex
 from ftc_opt.qp import ProxsuiteBackend, available_backends
 from ftc_opt.selection import JointSelection
@@ -42,13 +56,17 @@ _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 def make_hqp(
     name: str, backend: str = "proxsuite", settings: HqpSettings | None = None
 ) -> HierarchicalQP:
-    return HierarchicalQP(
+    return gfs_hqp(
         robot(name),
         list(ANTICIPATED),
-        settings=settings,
+        settings,
         backend=backend,
         gfs_index=gfs(name, ANTICIPATED),
     )
+
+
+def ctx(st: RobotState, xdd: np.ndarray, act: JointSelection) -> TickContext:
+    return TickContext(st, xdd, act, 0.0)
 
 
 def acceleration_box(
@@ -134,9 +152,11 @@ def reference_hqp(
     r = st.robot
     acc = acceleration_box(st, s)
     tau = (-scale * r.tau_max, scale * r.tau_max)
-    # 1. hand task ‖J q̈ − (ẍ* − J̇q̇)‖² (PSD: DAQP's proximal iterations)
+    # 1. hand task ‖J q̈ − (ẍ* − J̇q̇)‖² + μ₁ ‖q̈ + K_d q̇‖² (μ₁ makes the optimum unique)
     J, d1 = st.J, xdd - st.Jdqd
-    x1 = _daqp_level(st, J.T @ J, -J.T @ d1, [], acc, tau, failed, prox=1e-5)
+    mu1 = s.task_levenberg
+    P1, f1 = J.T @ J + mu1 * np.eye(K), -J.T @ d1 + mu1 * s.damping * st.qd
+    x1 = _daqp_level(st, P1, f1, [], acc, tau, failed)
     if x1 is None:
         return None
     kept = [(J, J @ x1)]
@@ -207,20 +227,21 @@ def test_levels_equal_an_independent_lexicographic_solve(shipped: str, case: str
         hqp = make_hqp(shipped, settings=LEX)
         hqp.set_torque_scale(scale)
         res = hqp.solve(st, xdd, act)
-        ref = reference_hqp(st, xdd, failed, scale, hqp.gfs, LEX)
+        ref = reference_hqp(st, xdd, failed, scale, gfs(shipped, ANTICIPATED), LEX)
         if ref is None:
             continue  # the joint-limit bounds need relaxing (tested separately)
         n += 1
         n_lossy += ref.r_task > 0.1
         levels = res.levels
-        assert levels[0].name == "task" and levels[0].found
+        assert levels[0].name == "hand" and levels[0].found
         assert levels[0].residual == pytest.approx(ref.r_task, abs=1e-5 * (1 + ref.r_task))
         # level 1 alone: its QpProblem from level_problem, a fresh backend
-        lb, ub = (a.copy() for a in hqp.bounds(st, act))
-        task = hqp.build_levels(st, xdd, act)[0]
-        alone = ProxsuiteBackend().solve(hqp.level_problem(st, task, [], lb, ub))
+        c = ctx(st, xdd, act)
+        lb, ub = (a.copy() for a in hqp.limit_box(c))
+        task = hqp.level_terms(c, 0)
+        alone = ProxsuiteBackend().solve(hqp.level_problem(c, task, [], lb, ub))
         assert alone.found
-        r_alone = float(np.linalg.norm(task.C @ alone.z[:K] - task.d))
+        r_alone = float(np.linalg.norm(task[0].C @ alone.z - task[0].d))
         assert r_alone == pytest.approx(ref.r_task, abs=1e-5 * (1 + ref.r_task))
         if len(levels) > 1 and levels[1].found:
             assert levels[1].name == "gfs"
@@ -237,46 +258,56 @@ def test_levels_equal_an_independent_lexicographic_solve(shipped: str, case: str
 
 
 def test_level_objectives_follow_the_spec(shipped: str) -> None:
-    """build_levels: task (J, ẍ* − J̇q̇) from Pinocchio; regularisation (I, −K_d q̇ + K_p Δq);
-    level_problem: ½zᵀHz + gᵀz = ½(‖Cq̈ − d‖² + μ‖q̈ − r‖² + ε‖Γ‖²) + const and the equality rows
-    are the dynamics and the kept optima."""
+    """Task terms: hand (J, ẍ* − J̇q̇) from Pinocchio; damping (I, −K_d q̇ + K_p Δq);
+    level_problem: ½q̈ᵀHq̈ + gᵀq̈ = ½(‖Cq̈ − d‖² + μ‖q̈ − r‖² + ε‖Aq̈ + h‖²) + const, the equality
+    rows are the failed joints' zero torque and the kept optima, the inequality rows the
+    torques of the actuated joints."""
     r = robot(shipped)
     model, data, fid = r.model, r.model.createData(), r.ee_frame_id
     settings = HqpSettings(posture_gain=3.0)
     hqp = make_hqp(shipped, settings=settings)
+    hqp.reset(r.home)
     st = RobotState(r)
     rng = np.random.default_rng(61)
-    for q, qd, xdd in random_states(shipped, 3, seed=61):
-        st.update(q, qd)
-        task, gfs_level, reg = hqp.build_levels(st, xdd, JointSelection.full(K))
-        J = pin.computeFrameJacobian(model, data, q, fid, _LWA)[:3]
-        pin.forwardKinematics(model, data, q, qd, np.zeros(K))
-        jdqd = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).linear
-        np.testing.assert_allclose(task.C, J, atol=1e-12)
-        np.testing.assert_allclose(task.d, xdd - jdqd, atol=1e-12)
-        np.testing.assert_allclose(reg.C, np.eye(K))
-        np.testing.assert_allclose(reg.d, -settings.damping * qd + 3.0 * (r.home - q))
-        assert reg.eps_tau == settings.torque_regularisation
-        lb, ub = (a.copy() for a in hqp.bounds(st, JointSelection.full(K)))
-        y = rng.normal(size=3)
-        kept = [(task.C, y)]
-        for level in (gfs_level, reg):
-            prob = hqp.level_problem(st, level, kept, lb, ub)
-            prob.validate()
+    for failed in ((), (1,)):
+        act = JointSelection(K, failed)
+        for q, qd, xdd in random_states(shipped, 3, seed=61):
+            st.update(q, qd)
+            c = ctx(st, xdd, act)
+            (task,), (gfs_level,), (reg,) = (hqp.level_terms(c, i) for i in range(3))
+            J = pin.computeFrameJacobian(model, data, q, fid, _LWA)[:3]
+            pin.forwardKinematics(model, data, q, qd, np.zeros(K))
+            jdqd = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).linear
+            np.testing.assert_allclose(task.C, J, atol=1e-12)
+            np.testing.assert_allclose(task.d, xdd - jdqd, atol=1e-12)
+            np.testing.assert_allclose(reg.C, np.eye(K))
+            np.testing.assert_allclose(reg.d, -settings.damping * qd + 3.0 * (r.home - q))
+            assert reg.eps_tau == settings.torque_regularisation
+            lb, ub = (a.copy() for a in hqp.limit_box(c))
+            y = rng.normal(size=3)
+            kept = [(task.C, y)]
+            rnea = pin.rnea
+            for level in (gfs_level, reg):
+                prob = hqp.level_problem(c, [level], kept, lb, ub)
+                prob.validate()
 
-            def objective(z: np.ndarray, level=level) -> float:
-                qdd, tau = z[:K], z[K:]
-                val = np.sum((level.C @ qdd - level.d) ** 2) + level.eps_tau * tau @ tau
-                if level.mu:
-                    val += level.mu * np.sum((qdd - level.r) ** 2)
-                return 0.5 * float(val)
+                def objective(z: np.ndarray, level=level) -> float:
+                    tau = rnea(model, data, q, qd, z)  # Γ = A q̈ + h, independently
+                    val = np.sum((level.C @ z - level.d) ** 2) + level.eps_tau * tau @ tau
+                    if level.mu:
+                        val += level.mu * np.sum((z - level.r) ** 2)
+                    return 0.5 * float(val)
 
-            z1, z2 = rng.normal(size=2 * K), rng.normal(size=2 * K)
-            lhs = prob.objective(z1) - prob.objective(z2)
-            assert lhs == pytest.approx(objective(z1) - objective(z2), rel=1e-9, abs=1e-9)
-            qdd, tau = z1[:K], z1[K:]
-            expected = np.concatenate([st.A @ qdd - tau + st.h, task.C @ qdd - y])
-            np.testing.assert_allclose(prob.A @ z1 - prob.b, expected, atol=1e-9)
+                z1, z2 = rng.normal(size=K), rng.normal(size=K)
+                lhs = prob.objective(z1) - prob.objective(z2)
+                rhs = objective(z1) - objective(z2)
+                assert lhs == pytest.approx(rhs, rel=1e-8, abs=1e-8)
+                tau = rnea(model, data, q, qd, z1)
+                F, U = list(failed), [i for i in range(K) if i not in failed]
+                expected = np.concatenate([tau[F], task.C @ z1 - y])
+                np.testing.assert_allclose(prob.A @ z1 - prob.b, expected, atol=1e-9)
+                np.testing.assert_allclose(prob.C @ z1 - prob.l, tau[U] + r.tau_max[U], atol=1e-9)
+                np.testing.assert_allclose(prob.u - prob.C @ z1, r.tau_max[U] - tau[U], atol=1e-9)
 
 
 def test_gfs_level_is_the_first_order_preview(shipped: str) -> None:
@@ -294,18 +325,18 @@ def test_gfs_level_is_the_first_order_preview(shipped: str) -> None:
         errors = []
         for T in (5e-4, 2.5e-4):
             settings = HqpSettings(preview_time=T)
-            hqp = HierarchicalQP(r, list(ANTICIPATED), settings=settings, gfs_index=index)
+            hqp = gfs_hqp(r, list(ANTICIPATED), settings, gfs_index=index)
             st.update(q, qd)
-            level = hqp.build_levels(st, xdd)[1]
-            assert level.name == "gfs"
+            assert hqp.level_names[1] == "gfs"
+            (level,) = hqp.level_terms(ctx(st, xdd, JointSelection.full(K)), 1)
             now = index.numeric_residual(st, xdd)
             predicted = level.C @ qdd - level.d + (1.0 - settings.gfs_reduction) * now
             st2.update(q + qd * T + 0.5 * qdd * T * T, qd + qdd * T)
             later = index.numeric_residual(st2, xdd)
             errors.append(float(np.linalg.norm(predicted - later)))
             assert errors[-1] < 0.05 * np.linalg.norm(later - now)
-            hqp_w = HierarchicalQP(r, list(ANTICIPATED), settings=settings, gfs_index=weighted)
-            level_w = hqp_w.build_levels(st, xdd)[1]
+            hqp_w = gfs_hqp(r, list(ANTICIPATED), settings, gfs_index=weighted)
+            (level_w,) = hqp_w.level_terms(ctx(st, xdd, JointSelection.full(K)), 1)
             e = level_w.C @ qdd - level_w.d
             unweighted = level.C @ qdd - level.d
             assert e @ e == pytest.approx(unweighted @ W @ unweighted, rel=1e-9)
@@ -477,9 +508,9 @@ def test_unmeetable_limit_bounds_return_slack_without_raising(
     hqp = make_hqp(shipped)
     hqp.set_torque_scale(scale)
     res = hqp.solve(st, np.zeros(3), JointSelection(K, failed))
-    assert isinstance(res.status, str) and res.status
+    assert isinstance(res.status, HqpStatus)
     assert res.limit_slack > 0.0 or not res.found
-    assert "slack" in res.status or not res.found
+    assert res.status is HqpStatus.SOLVED_WITH_LIMIT_SLACK or not res.found
     slack = _independent_slack(st, scale, failed)
     assert slack > 1.0  # the bounds really cannot be met
     assert res.limit_slack == pytest.approx(slack, rel=1e-3)
@@ -500,16 +531,18 @@ def test_every_level_is_solved_when_feasible() -> None:
             if res.found:
                 continue
             # evidence: the solution of the level above is feasible for the failed level
-            lb, ub = (a.copy() for a in hqp.bounds(st, act))
+            c = ctx(st, xdd, act)
+            lb, ub = (a.copy() for a in hqp.limit_box(c))
             kept, z = [], None
-            for level in hqp.build_levels(st, xdd, act):
-                prob = hqp.level_problem(st, level, kept, lb, ub)
+            for i, lname in enumerate(hqp.level_names):
+                (level,) = hqp.level_terms(c, i)
+                prob = hqp.level_problem(c, [level], kept, lb, ub)
                 sol = ProxsuiteBackend().solve(prob)
                 if not sol.found:
-                    unsolved.append((name, level.name, sol.status, prob.violation(z)))
+                    unsolved.append((name, lname, sol.status, prob.violation(z)))
                     break
                 z = sol.z
-                kept.append((level.C, level.C @ z[:K]))
+                kept.append((level.C, level.C @ z))
     assert not unsolved, unsolved
 
 
@@ -609,3 +642,141 @@ def test_closed_loop_without_the_gfs_level_leaves_gfs() -> None:
     drift, f0, f1 = _regulate(HqpSettings(preview_time=0.25, gfs_level=False))
     assert drift < 1e-3
     assert f1 > 0.5 * f0
+
+
+# ---------------------------------------------------------------------- composition
+def test_joint_limit_box_is_the_bounds_formula(shipped: str) -> None:
+    """JointLimit (compiled) gives joint_limit_acceleration_bounds at both margins."""
+    r = robot(shipped)
+    lim = JointLimit(r, DT, A_BRAKE, MARGIN, 0.25)
+    st = RobotState(r)
+    for q, qd, xdd in random_states(shipped, 5, seed=5):
+        st.update(q, qd)
+        c = ctx(st, xdd, JointSelection.full(K))
+        lb, ub = (a.copy() for a in lim.bounds(c))
+        lo, hi = lim.lower_level_bounds(c)
+        a = np.full(K, A_BRAKE)
+        args = (q, qd, r.q_min, r.q_max, r.v_max, a, DT)
+        np.testing.assert_allclose((lb, ub), joint_limit_acceleration_bounds(*args, MARGIN))
+        np.testing.assert_allclose((lo, hi), joint_limit_acceleration_bounds(*args, 0.25))
+
+
+def test_trajectory_and_passive_tasks_follow_their_laws() -> None:
+    r = robot("panda")
+    st = RobotState(r).update(r.home + 0.1, np.linspace(-0.5, 0.5, K))
+    c = ctx(st, np.zeros(3), JointSelection(K, (1, 4)))
+    task = JointTrajectoryTask(K, stiffness=100.0, damping=20.0)
+    held = task.terms(c)
+    np.testing.assert_allclose(held.d, -20.0 * st.qd)  # no plan yet: damp
+    qp_, qdp, qddp = r.home, np.full(K, 0.2), np.full(K, -1.0)
+    task.set_target(qp_, qdp, qddp)
+    t = task.terms(c)
+    np.testing.assert_allclose(t.C, np.eye(K))
+    np.testing.assert_allclose(t.d, qddp + 20.0 * (qdp - st.qd) + 100.0 * (qp_ - st.q))
+    task.reset(r.home)
+    np.testing.assert_allclose(task.terms(c).d, -20.0 * st.qd)
+    p = PassiveJointDampingTask(K, 3.0).terms(c)
+    np.testing.assert_allclose(p.C, np.eye(K)[[1, 4]])
+    np.testing.assert_allclose(p.d, -3.0 * st.qd[[1, 4]])
+    assert PassiveJointDampingTask(K, 3.0).terms(
+        ctx(st, np.zeros(3), JointSelection.full(K))
+    ).C.shape == (0, K)
+
+
+def test_a_composed_stack_tracks_a_joint_plan_within_the_hand_task() -> None:
+    """hand > joint trajectory: the hand rows are met exactly, the joint plan in the null space
+    as well as possible (least squares on I q̈ with J q̈ kept), against a closed form."""
+    r = robot("humanoid_arm")
+    st = RobotState(r).update(r.home, np.zeros(K))
+    plan = JointTrajectoryTask(K, torque_reg=0.0)
+    hqp = HierarchicalQP(r, [[HandTask(0.0)], [plan]], [])
+    plan.set_target(r.home + 0.05, np.zeros(K), np.zeros(K))
+    xdd = np.array([0.2, -0.1, 0.05])
+    res = hqp.solve(st, xdd, JointSelection.full(K))
+    assert res.found and res.status is HqpStatus.SOLVED
+    J, d1 = st.J, xdd - st.Jdqd
+    target = plan.terms(ctx(st, xdd, JointSelection.full(K))).d
+    # min ‖q̈ − target‖² s.t. J q̈ = d1 (the torques are far from their limits here)
+    Jp = np.linalg.pinv(J)
+    expected = target + Jp @ (d1 - J @ target)
+    np.testing.assert_allclose(res.qdd, expected, atol=1e-5)
+    np.testing.assert_allclose(J @ res.qdd, d1, atol=1e-6)
+    tau = pin.rnea(r.model, r.model.createData(), st.q, st.qd, res.qdd)
+    np.testing.assert_allclose(res.tau, tau, atol=1e-6)
+
+
+def test_levels_and_limits_are_validated() -> None:
+    r = robot("panda")
+    with pytest.raises(ShapeError):
+        HierarchicalQP(r, [])
+    with pytest.raises(ShapeError):
+        HierarchicalQP(r, [[HandTask()], []])
+    with pytest.raises(ShapeError):
+        HierarchicalQP(r, [["hand"]])  # type: ignore[list-item]
+    with pytest.raises(ShapeError):
+        HierarchicalQP(r, [[HandTask()]], ["joint_limits"])  # type: ignore[list-item]
+
+
+# ---------------------------------------------------------------------- bounded ticks
+class _Unsolvable(HandTask):
+    """A task whose terms are not finite (as a NaN reference would make them)."""
+
+    name = "broken"
+
+    def terms(self, c: TickContext) -> TaskTerms:
+        t = super().terms(c)
+        return TaskTerms(t.C, np.full(3, np.nan))
+
+
+def test_a_failing_lower_level_keeps_the_levels_above() -> None:
+    r = robot("panda")
+    st = RobotState(r).update(r.home, np.zeros(K))
+    act = JointSelection(K, (1,))
+    hqp = HierarchicalQP(r, [[HandTask()], [_Unsolvable()], [JointDampingTask(K)]], [JointLimit(r)])
+    xdd = np.array([0.3, 0.0, -0.2])
+    res = hqp.solve(st, xdd, act)
+    assert res.status is HqpStatus.LOWER_LEVEL_FALLBACK and res.fallback_level == "broken"
+    assert [lv.found for lv in res.levels] == [True, False]
+    only_hand = HierarchicalQP(r, [[HandTask()]], [JointLimit(r)]).solve(st, xdd, act)
+    np.testing.assert_allclose(res.qdd, only_hand.qdd, atol=1e-6)
+    assert res.tau[1] == 0.0
+
+
+def test_a_failing_task_level_brakes_within_the_torques(shipped: str) -> None:
+    """NaN task acceleration: the tick ends at once (no solver iterations), with the braking
+    fallback: zero torque at the failed joint, torques within limits, q̈ from the dynamics."""
+    r = robot(shipped)
+    st = RobotState(r).update(r.home, np.linspace(-0.3, 0.3, K))
+    act = JointSelection(K, (1,))
+    hqp = make_hqp(shipped)
+    res = hqp.solve(st, np.full(3, np.nan), act)
+    assert res.status is HqpStatus.TASK_FALLBACK and res.fallback_level == "hand"
+    assert res.levels[0].iterations == 0
+    # the fallback is min ‖q̈ + K_d q̇‖² s.t. A_F q̈ + h_F = 0 (the torque rows are not active
+    # here): a closed form
+    A, h, F = st.A, st.h, [1]
+    target = -hqp.fallback_damping * st.qd
+    AF = A[F]
+    expected = target - AF.T @ np.linalg.solve(AF @ AF.T, AF @ target + h[F])
+    if np.all(np.abs(A @ expected + h) < r.tau_max):
+        np.testing.assert_allclose(res.qdd, expected, atol=1e-5 * (1 + np.abs(expected).max()))
+    assert res.tau[1] == 0.0 and np.all(np.abs(res.tau) <= r.tau_max)
+    assert np.all(np.isfinite(res.tau))
+    tau = pin.rnea(r.model, r.model.createData(), st.q, st.qd, res.qdd)
+    np.testing.assert_allclose(res.tau, tau, atol=1e-5 * (1 + np.abs(tau).max()))
+
+
+def test_every_solve_is_bounded_in_iterations(shipped: str) -> None:
+    """Random states far from home with large task accelerations: every level's solver stops
+    within its iteration limit and every tick returns a finite command."""
+    r = robot(shipped)
+    hqp = make_hqp(shipped)
+    backend = hqp._backends[0]
+    limit = backend.max_iter * backend.max_iter_in  # type: ignore[attr-defined]
+    st = RobotState(r)
+    rng = np.random.default_rng(3)
+    for _ in range(30):
+        st.update(r.random_configuration(rng), rng.normal(0, 3.0, K))
+        res = hqp.solve(st, rng.normal(0, 50.0, 3), JointSelection(K, (int(rng.integers(K)),)))
+        assert all(lv.iterations <= limit for lv in res.levels)
+        assert np.all(np.isfinite(res.tau))

@@ -1,0 +1,197 @@
+"""Limits of the hierarchical QP: boxes on the joint accelerations q̈.
+
+A :class:`Limit` returns, at each tick, a box ``lb ≤ q̈ ≤ ub`` for the first (task) level and
+optionally a tighter box for the levels below it (self-motion keeps further from the limits than
+the task may go); the solver intersects the boxes of every limit and, below the first level,
+widens them just enough to contain the first level's solution so that its optimum stays
+feasible. Torque limits and the zero torque of failed joints are not limits of this kind: the
+solver builds them in (``HierarchicalQP.torque_scale``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from abc import ABC, abstractmethod
+from typing import Any
+
+import casadi as ca
+import numpy as np
+from numpy.typing import NDArray
+
+from ..compiled import FastFunction
+from ..robot import RobotModel
+from .tasks import TickContext
+
+Array = NDArray[np.float64]
+
+
+class _NumpyOps:
+    sqrt = staticmethod(np.sqrt)
+    fmax = staticmethod(np.maximum)
+    fmin = staticmethod(np.minimum)
+
+
+class _CasadiOps:
+    sqrt = staticmethod(ca.sqrt)
+    fmax = staticmethod(ca.fmax)
+    fmin = staticmethod(ca.fmin)
+
+
+def _limit_bounds(
+    q: Any,
+    qd: Any,
+    q_min: Any,
+    q_max: Any,
+    v_max: Any,
+    a_brake: Any,
+    dt: float,
+    margin: float,
+    ops: Any,
+) -> tuple[Any, Any]:
+    """The formula of :func:`joint_limit_acceleration_bounds`, for NumPy or CasADi operands."""
+    inv_dt = 1.0 / dt
+    d_hi = (q_max - margin) - q
+    d_lo = q - (q_min + margin)
+    adt = a_brake * dt
+    v_hi = 0.5 * (-adt + ops.sqrt(ops.fmax(adt * adt + 8.0 * a_brake * d_hi - 4.0 * adt * qd, 0.0)))
+    v_lo = 0.5 * (-adt + ops.sqrt(ops.fmax(adt * adt + 8.0 * a_brake * d_lo + 4.0 * adt * qd, 0.0)))
+    # Already past a bound (d < 0), the position term asks to stop where it is, not to jump
+    # back within one step (which would demand accelerations of order d/dt²).
+    ub = ops.fmin((v_max - qd) * inv_dt, 2.0 * inv_dt * inv_dt * (ops.fmax(d_hi, 0.0) - qd * dt))
+    ub = ops.fmin(ub, (ops.fmax(v_hi, 0.0) - qd) * inv_dt)
+    lb = ops.fmax((-v_max - qd) * inv_dt, -2.0 * inv_dt * inv_dt * (ops.fmax(d_lo, 0.0) + qd * dt))
+    lb = ops.fmax(lb, (-ops.fmax(v_lo, 0.0) - qd) * inv_dt)
+    return lb, ub
+
+
+def joint_limit_acceleration_bounds(
+    q: Array,
+    qd: Array,
+    q_min: Array,
+    q_max: Array,
+    v_max: Array,
+    a_brake: Array,
+    dt: float,
+    margin: float = 0.0,
+) -> tuple[Array, Array]:
+    """Acceleration bounds (rad/s^2) keeping q within limits and |q̇| ≤ v_max, able to stop.
+
+    With one step of constant q̈ = u (length dt) followed by braking at a_brake = a:
+
+    * velocity:  (−v_max − q̇)/dt ≤ u ≤ (v_max − q̇)/dt
+    * position:  q + q̇ dt + ½ u dt² stays inside [q_min + m, q_max − m]
+    * viability: the velocity after the step, v = q̇ + u dt, can be braked to 0 before the limit
+      from the position after the step, q + ½ (q̇ + v) dt: v² ≤ 2 a (D − ½ (q̇ + v) dt) with
+      D = q_max − m − q, i.e. v ≤ v* = ½ (−a dt + √(a² dt² + 8 a D − 4 a dt q̇)); symmetric
+      at the lower limit.
+
+    Past a bound (D < 0) the position term asks the joint to stop where it is. The controller
+    evaluates the same formula compiled (:class:`HierarchicalQP` builds it with CasADi).
+    """
+    lb, ub = _limit_bounds(q, qd, q_min, q_max, v_max, a_brake, dt, margin, _NumpyOps)
+    return np.asarray(lb, dtype=np.float64), np.asarray(ub, dtype=np.float64)
+
+
+def _bounds_function(
+    robot: RobotModel, a_brake: Array, dt: float, margins: tuple[float, float]
+) -> ca.Function:
+    """(q, q̇) -> (lb, ub) of the task level and of the self-motion levels, symbolic."""
+    k = robot.nq
+    q = ca.SX.sym("q", k)
+    qd = ca.SX.sym("qd", k)
+    lim = [ca.DM(v) for v in (robot.q_min, robot.q_max, robot.v_max, a_brake)]
+    outs = []
+    for m in margins:
+        lb, ub = _limit_bounds(q, qd, lim[0], lim[1], lim[2], lim[3], dt, m, _CasadiOps)
+        outs += [lb, ub]
+    # The name must be a function of the content only: it becomes the C symbol and part of the
+    # cache file name, so a salted hash() would give every process (PYTHONHASHSEED) its own.
+    digest = hashlib.sha256(robot.name.encode())
+    for v in (robot.q_min, robot.q_max, robot.v_max, a_brake, (dt, *margins)):
+        digest.update(np.ascontiguousarray(v, dtype="<f8").tobytes())
+    return ca.Function(f"limit_bounds_{robot.name}_{digest.hexdigest()[:12]}", [q, qd], outs)
+
+
+def _compiled_bounds(
+    robot: RobotModel, a_brake: Array, dt: float, margins: tuple[float, float]
+) -> FastFunction:
+    """:func:`_bounds_function`, compiled."""
+    return FastFunction(_bounds_function(robot, a_brake, dt, margins))
+
+
+class Limit(ABC):
+    """A box on q̈ (see the module docstring)."""
+
+    name: str = "limit"
+
+    @abstractmethod
+    def bounds(self, ctx: TickContext) -> tuple[Array, Array]:
+        """(lb, ub) on q̈ (rad/s²) for the first level; buffers valid until the next call."""
+
+    def lower_level_bounds(self, ctx: TickContext) -> tuple[Array, Array] | None:
+        """A tighter (lb, ub) for the levels below the first, or None (the same box). Called
+        after :meth:`bounds` at the same tick."""
+        return None
+
+
+class JointLimit(Limit):
+    """Position and velocity limits as viable acceleration bounds
+    (:func:`joint_limit_acceleration_bounds`), with ``margin`` (rad) for the task level and the
+    wider ``self_motion_margin`` for the levels below; compiled once (both margins in one call).
+
+    With ``actuated_only`` the failed joints get no box: a free joint cannot be braked by its own
+    torque, only through the inertial coupling, so a hard bound on its acceleration makes the
+    actuated joints lurch to enforce it (and the hand with them) or makes the level infeasible.
+    Its stop is physical; steer it ahead of time with a task instead
+    (:class:`~.tasks.FailedJointTask` reads :attr:`last_bounds`).
+    """
+
+    name = "joint_limits"
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        dt: float = 0.002,
+        brake_acceleration: float | Array = 20.0,
+        margin: float = 0.02,
+        self_motion_margin: float = 0.25,
+        actuated_only: bool = False,
+    ) -> None:
+        self.dt = float(dt)
+        self.actuated_only = bool(actuated_only)
+        self.margin = float(margin)
+        self.self_motion_margin = max(float(self_motion_margin), self.margin)
+        self.a_brake = np.broadcast_to(np.asarray(brake_acceleration, float), (robot.nq,)).copy()
+        self._fun = _compiled_bounds(
+            robot, self.a_brake, self.dt, (self.margin, self.self_motion_margin)
+        )
+        self._q, self._qd = self._fun.inputs
+        self._lb, self._ub, self._lb_sm, self._ub_sm = self._fun.outputs
+        k = robot.nq
+        self.last_bounds = (np.zeros(k), np.zeros(k))
+        """The task-level bounds of every joint at the last tick (failed ones included)."""
+        self._out = [np.zeros(k) for _ in range(4)]
+
+    def bounds(self, ctx: TickContext) -> tuple[Array, Array]:
+        self._q[:] = ctx.state.q
+        self._qd[:] = ctx.state.qd
+        self._fun.evaluate()
+        self.last_bounds[0][:] = self._lb
+        self.last_bounds[1][:] = self._ub
+        return self._free_failed(ctx, self._lb, self._ub, 0)
+
+    def lower_level_bounds(self, ctx: TickContext) -> tuple[Array, Array] | None:
+        if self.self_motion_margin <= self.margin:
+            return None
+        return self._free_failed(ctx, self._lb_sm, self._ub_sm, 2)
+
+    def _free_failed(
+        self, ctx: TickContext, lb: Array, ub: Array, slot: int
+    ) -> tuple[Array, Array]:
+        if not (self.actuated_only and ctx.actuation.failed):
+            return lb, ub
+        lo, hi = self._out[slot], self._out[slot + 1]
+        lo[:], hi[:] = lb, ub
+        F = list(ctx.actuation.failed)
+        lo[F], hi[F] = -np.inf, np.inf
+        return lo, hi

@@ -1,0 +1,426 @@
+"""The hierarchical QP controller: tasks by priority, limits, failed joints at zero torque.
+
+Decision variables: the joint accelerations q̈ ∈ Rᵏ only; the torques are Γ = A q̈ + h (A the
+joint-space inertia, h = b + g). Constraints of every level, never relaxed:
+
+* failed joints     A_F q̈ + h_F = 0 (zero torque), rows of the failed set F
+* torque limits     −s τ_max − h ≤ A q̈ ≤ s τ_max − h on the actuated joints, with a per-joint
+                    scale s ∈ [0, 1] (:meth:`HierarchicalQP.set_torque_scale`)
+* limits            lb ≤ q̈ ≤ ub, the intersection of every :class:`~.limits.Limit`'s box; if
+                    the box conflicts with the constraints above it is widened by the smallest
+                    slack (one extra QP, reported as ``limit_slack``).
+
+Levels are solved lexicographically: level j minimises the sum of its tasks' least-squares terms
+(:mod:`.tasks`) subject to the constraints and to C_i q̈ = C_i q̈_i* for every level i above it
+(the optimal image of a least-squares level is unique, so this is exactly its optimal set).
+
+Every tick ends in bounded time: each solve has iteration limits (no time limits, which would make
+results depend on the machine), and a failed solve falls back (:class:`HqpStatus`):
+
+* a level below the first fails: the solution of the levels above it is kept
+  (``LOWER_LEVEL_FALLBACK``, with the level's name in ``fallback_level``);
+* the first level fails even with relaxed limits: q̈ minimises ‖q̈ + K_d q̇‖² subject to the
+  failed-joint and torque constraints only (``TASK_FALLBACK``): the arm is braked, within its
+  torques, with exact zero torque at the failed joints;
+* that fails too: Γ = clip(h) on the actuated joints, 0 on the failed ones (``SAFE_TORQUE``).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .._validate import as_vector
+from ..control import Controller, TaskGains
+from ..errors import ShapeError
+from ..qp import QpBackend, QpProblem, QpSolution, QpStatus, make_backend
+from ..robot import RobotModel
+from ..selection import JointSelection
+from ..state import RobotState
+from ..trajectories import TaskReference
+from .limits import Limit
+from .tasks import GfsTask, Task, TaskTerms, TickContext
+
+Array = NDArray[np.float64]
+
+
+def _finite(p: QpProblem) -> bool:
+    """True when every number of the problem is finite (the box may hold ±inf)."""
+    return bool(
+        np.isfinite(p.H).all()
+        and np.isfinite(p.g).all()
+        and np.isfinite(p.A).all()
+        and np.isfinite(p.b).all()
+        and np.isfinite(p.C).all()
+        and not np.isnan(p.l).any()
+        and not np.isnan(p.u).any()
+        and not np.isnan(p.lb).any()
+        and not np.isnan(p.ub).any()
+    )
+
+
+class HqpStatus(enum.Enum):
+    """Outcome of one HQP tick (see the module docstring)."""
+
+    SOLVED = "solved"
+    SOLVED_WITH_LIMIT_SLACK = "solved_with_limit_slack"
+    LOWER_LEVEL_FALLBACK = "lower_level_fallback"
+    TASK_FALLBACK = "task_fallback"
+    SAFE_TORQUE = "safe_torque"
+
+
+@dataclass(frozen=True)
+class LevelResult:
+    """One level's solve: its name, the QP outcome, the residual ‖C q̈ − d‖ of its stacked
+    least-squares rows at the solution (NaN if not solved), iterations and wall time (µs)."""
+
+    name: str
+    found: bool
+    code: QpStatus
+    residual: float
+    iterations: int
+    solve_us: float
+
+
+@dataclass
+class HqpResult:
+    """Outcome of one tick; ``found`` is True when every level was solved."""
+
+    found: bool
+    status: HqpStatus
+    fallback_level: str | None
+    qdd: Array
+    tau: Array
+    levels: list[LevelResult]
+    limit_slack: float  # ‖widening of the limit box‖∞, rad/s² (0 when it was feasible)
+    total_us: float
+
+
+class HierarchicalQP(Controller):
+    """Strict-priority QP controller over q̈ (see the module docstring).
+
+    Args:
+        robot: the arm.
+        levels: task lists, highest priority first (e.g. ``[[HandTask()], [GfsTask(index)],
+            [JointDampingTask(k)]]``).
+        limits: boxes on q̈ (e.g. ``[JointLimit(robot)]``).
+        gains: PD gains of ẍ* = k_p (x_d − x) + k_v (ẋ_d − ẋ) + ẍ_d (the hand reference).
+        backend: ``"proxsuite"`` or a qpsolvers name; each level keeps its own instance (warm
+            starts).
+        fallback_damping: K_d (1/s) of the task fallback ‖q̈ + K_d q̇‖².
+    """
+
+    name = "hqp"
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        levels: Sequence[Sequence[Task]],
+        limits: Sequence[Limit] = (),
+        *,
+        gains: TaskGains | None = None,
+        backend: str = "proxsuite",
+        fallback_damping: float = 5.0,
+        name: str | None = None,
+    ) -> None:
+        super().__init__(robot, gains)
+        if not levels or any(not lv for lv in levels):
+            raise ShapeError("HierarchicalQP needs at least one level, each with a task")
+        for lv in levels:
+            for task in lv:
+                if not isinstance(task, Task):
+                    raise ShapeError(f"levels hold Task objects, got {type(task).__name__}")
+        for lim in limits:
+            if not isinstance(lim, Limit):
+                raise ShapeError(f"limits hold Limit objects, got {type(lim).__name__}")
+        self.levels = [list(lv) for lv in levels]
+        self.level_names = ["+".join(t.name for t in lv) for lv in self.levels]
+        self.limits = list(limits)
+        if name is not None:
+            self.name = name
+        self.backend_name = backend
+        make_backend(backend)  # validate the name now, not in the loop
+        self.fallback_damping = float(fallback_damping)
+        k = self.k
+        gfs = [t for lv in self.levels for t in lv if isinstance(t, GfsTask)]
+        self.anticipated = gfs[0].index.selection if gfs else None
+        self.torque_scale = np.ones(k)
+        self._tau_lim = robot.tau_max.copy()
+        self._lb = np.zeros(k)
+        self._ub = np.zeros(k)
+        self._lb_low = np.zeros(k)
+        self._ub_low = np.zeros(k)
+        self._eye = np.eye(k)
+        self.last_result: HqpResult | None = None
+        self._new_backends()
+
+    def _new_backends(self) -> None:
+        self._backends: list[QpBackend] = [
+            make_backend(self.backend_name) for _ in range(len(self.levels) + 2)
+        ]
+        self._problems: dict[tuple[int, int, int], QpProblem] = {}
+
+    # ------------------------------------------------------------------ configuration
+    def set_torque_scale(self, scale: ArrayLike) -> None:
+        """Per-joint torque-limit scale in [0, 1] (a partially degraded actuator)."""
+        s = as_vector(scale, self.k, "torque scale")
+        if np.any(s < 0) or np.any(s > 1):
+            raise ShapeError(f"torque scale must lie in [0, 1], got {s}")
+        self.torque_scale[:] = s
+        self._tau_lim[:] = s * self.robot.tau_max
+
+    def reset(self, q0: Array) -> None:
+        super().reset(q0)
+        for lv in self.levels:
+            for task in lv:
+                task.reset(np.asarray(q0, dtype=float))
+        self._new_backends()
+
+    # ------------------------------------------------------------------ problem building
+    def limit_box(self, ctx: TickContext) -> tuple[Array, Array]:
+        """Intersection of every limit's box for the first level (±inf without limits)."""
+        self._lb[:] = -np.inf
+        self._ub[:] = np.inf
+        for lim in self.limits:
+            lo, hi = lim.bounds(ctx)
+            np.maximum(self._lb, lo, out=self._lb)
+            np.minimum(self._ub, hi, out=self._ub)
+        return self._lb, self._ub
+
+    def _lower_box(
+        self, ctx: TickContext, lb: Array, ub: Array, qdd_top: Array
+    ) -> tuple[Array, Array]:
+        """The levels' box below the first: the limits' tighter boxes, widened to contain the
+        first level's solution (so its optimum stays feasible)."""
+        lo, hi = self._lb_low, self._ub_low
+        lo[:], hi[:] = lb, ub
+        for lim in self.limits:
+            box = lim.lower_level_bounds(ctx)
+            if box is not None:
+                np.maximum(lo, box[0], out=lo)
+                np.minimum(hi, box[1], out=hi)
+        np.minimum(lo, qdd_top, out=lo)
+        np.maximum(hi, qdd_top, out=hi)
+        return lo, hi
+
+    def level_terms(self, ctx: TickContext, level: int) -> list[TaskTerms]:
+        """The terms of every task of one level at this tick."""
+        return [task.terms(ctx) for task in self.levels[level]]
+
+    def level_problem(
+        self,
+        ctx: TickContext,
+        terms: Sequence[TaskTerms],
+        kept: Sequence[tuple[Array, Array]],
+        lb: Array,
+        ub: Array,
+        out: QpProblem | None = None,
+    ) -> QpProblem:
+        """The QP of one level over q̈ (module docstring): objective of ``terms``, equalities
+        (failed joints' zero torque, then the ``kept`` optima C q̈ = c of the levels above),
+        torque rows of the actuated joints, the box. Written into ``out`` when given."""
+        st, act = ctx.state, ctx.actuation
+        k = self.k
+        F, U = list(act.failed), list(act.actuated)
+        n_eq = len(F) + sum(C.shape[0] for C, _ in kept)
+        if out is None:
+            out = QpProblem(
+                H=np.zeros((k, k)),
+                g=np.zeros(k),
+                A=np.zeros((n_eq, k)),
+                b=np.zeros(n_eq),
+                C=np.zeros((len(U), k)),
+                l=np.zeros(len(U)),
+                u=np.zeros(len(U)),
+                lb=np.zeros(k),
+                ub=np.zeros(k),
+            )
+        H, g = out.H, out.g
+        H[:] = 0.0
+        g[:] = 0.0
+        diag = H.reshape(-1)[:: k + 1]
+        eps = 0.0
+        for tt in terms:
+            H += tt.C.T @ tt.C
+            g -= tt.C.T @ tt.d
+            if tt.mu > 0.0:
+                w2 = 1.0 if tt.mu_weights is None else tt.mu_weights**2
+                diag += tt.mu * w2
+                if tt.r is not None:
+                    g -= tt.mu * w2 * tt.r
+            eps += tt.eps_tau
+        if eps > 0.0:
+            H += eps * (st.A.T @ st.A)
+            g += eps * (st.A.T @ st.h)
+        row = 0
+        if F:
+            out.A[: len(F)] = st.A[F]
+            np.negative(st.h[F], out=out.b[: len(F)])
+            row = len(F)
+        for C, c in kept:
+            m = C.shape[0]
+            out.A[row : row + m] = C
+            out.b[row : row + m] = c
+            row += m
+        if U:
+            out.C[:] = st.A[U]
+            out.l[:] = -self._tau_lim[U] - st.h[U]
+            out.u[:] = self._tau_lim[U] - st.h[U]
+        out.lb[:] = lb
+        out.ub[:] = ub
+        return out
+
+    def limit_relaxation(
+        self, ctx: TickContext, lb: Array, ub: Array
+    ) -> tuple[Array, Array, float]:
+        """Smallest widening of the box compatible with the failed-joint and torque constraints:
+        min ‖q̈ − p‖² over (q̈, p) with p in the box (an inverted box is first swapped); returns
+        the widened box and the slack ‖q̈ − p‖∞ (rad/s², inf if the QP fails)."""
+        st, act = ctx.state, ctx.actuation
+        k = self.k
+        F, U = list(act.failed), list(act.actuated)
+        lo, hi = np.minimum(lb, ub), np.maximum(lb, ub)
+        eye = self._eye
+        H = np.block([[eye, -eye], [-eye, eye]]) + 1e-9 * np.eye(2 * k)
+        A = np.zeros((len(F), 2 * k))
+        A[:, :k] = st.A[F]
+        C = np.zeros((len(U), 2 * k))
+        C[:, :k] = st.A[U]
+        big = 1e10
+        prob = QpProblem(
+            H=H,
+            g=np.zeros(2 * k),
+            A=A,
+            b=-st.h[F],
+            C=C,
+            l=-self._tau_lim[U] - st.h[U],
+            u=self._tau_lim[U] - st.h[U],
+            lb=np.concatenate([np.full(k, -big), lo]),
+            ub=np.concatenate([np.full(k, big), hi]),
+        )
+        sol = self._backends[-1].solve(prob)
+        if not sol.found:
+            return lo, hi, math.inf
+        qdd = sol.z[:k]
+        slack = float(np.abs(qdd - sol.z[k:]).max())
+        return np.minimum(lo, qdd) - 1e-6, np.maximum(hi, qdd) + 1e-6, slack
+
+    # ------------------------------------------------------------------ solving
+    def _solve_level(
+        self,
+        i: int,
+        ctx: TickContext,
+        terms: Sequence[TaskTerms],
+        kept: Sequence[tuple[Array, Array]],
+        lb: Array,
+        ub: Array,
+    ) -> tuple[QpProblem, QpSolution]:
+        n_eq = len(ctx.actuation.failed) + sum(C.shape[0] for C, _ in kept)
+        key = (i, n_eq, len(ctx.actuation.actuated))
+        prob = self.level_problem(ctx, terms, kept, lb, ub, self._problems.get(key))
+        self._problems[key] = prob
+        if not _finite(prob):  # a NaN reference or state: no solver is asked (bounded tick)
+            return prob, QpSolution(False, "not finite", np.zeros(self.k), code=QpStatus.NOT_FINITE)
+        return prob, self._backends[i].solve(prob)
+
+    def _fallback(self, ctx: TickContext) -> tuple[Array | None, LevelResult]:
+        """q̈ minimising ‖q̈ + K_d q̇‖² under the failed-joint and torque constraints only."""
+        k = self.k
+        free = np.full(k, np.inf)
+        term = TaskTerms(self._eye, -self.fallback_damping * ctx.state.qd)
+        prob = self.level_problem(ctx, [term], [], -free, free)
+        if _finite(prob):
+            sol = self._backends[-2].solve(prob)
+        else:
+            sol = QpSolution(False, "not finite", np.zeros(k), code=QpStatus.NOT_FINITE)
+        res = LevelResult("fallback", sol.found, sol.code, math.nan, sol.iterations, sol.solve_us)
+        return (sol.z.copy() if sol.found else None), res
+
+    def solve(self, st: RobotState, xdd_star: Array, actuation: JointSelection) -> HqpResult:
+        """Solve every level at the current state; never raises (see the module docstring)."""
+        t0 = time.perf_counter_ns()
+        ctx = TickContext(st, xdd_star, actuation, 0.0)
+        k = self.k
+        lb, ub = self.limit_box(ctx)
+        slack = 0.0
+        if np.any(lb > ub):
+            lb, ub, slack = self.limit_relaxation(ctx, lb, ub)
+        kept: list[tuple[Array, Array]] = []
+        results: list[LevelResult] = []
+        z: Array | None = None
+        status = HqpStatus.SOLVED
+        fallback_level: str | None = None
+        for i in range(len(self.levels)):
+            terms = self.level_terms(ctx, i)
+            _, sol = self._solve_level(i, ctx, terms, kept, lb, ub)
+            if not sol.found and i == 0 and slack == 0.0:
+                lb, ub, slack = self.limit_relaxation(ctx, lb, ub)
+                _, sol = self._solve_level(i, ctx, terms, kept, lb, ub)
+            name = self.level_names[i]
+            if not sol.found:
+                results.append(
+                    LevelResult(name, False, sol.code, math.nan, sol.iterations, sol.solve_us)
+                )
+                fallback_level = name
+                status = HqpStatus.TASK_FALLBACK if i == 0 else HqpStatus.LOWER_LEVEL_FALLBACK
+                break
+            z = sol.z
+            C = np.vstack([tt.C for tt in terms]) if len(terms) > 1 else terms[0].C
+            d = np.concatenate([tt.d for tt in terms]) if len(terms) > 1 else terms[0].d
+            achieved = C @ z
+            results.append(
+                LevelResult(
+                    name,
+                    True,
+                    sol.code,
+                    float(np.linalg.norm(achieved - d)),
+                    sol.iterations,
+                    sol.solve_us,
+                )
+            )
+            kept.append((C.copy(), achieved))
+            if i == 0 and slack == 0.0 and len(self.levels) > 1:
+                lb, ub = self._lower_box(ctx, lb, ub, z)
+        if z is None:
+            z, fb = self._fallback(ctx)
+            results.append(fb)
+            if z is None:
+                status = HqpStatus.SAFE_TORQUE
+        tau = np.zeros(k)
+        if z is None:
+            qdd = np.zeros(k)
+            U = list(actuation.actuated)
+            tau[U] = st.h[U]
+        else:
+            qdd = z.copy()
+            tau[:] = st.A @ qdd + st.h
+        tau[list(actuation.failed)] = 0.0
+        np.clip(tau, -self._tau_lim, self._tau_lim, out=tau)
+        if status is HqpStatus.SOLVED and slack > 0.0:
+            status = HqpStatus.SOLVED_WITH_LIMIT_SLACK
+        res = HqpResult(
+            found=status in (HqpStatus.SOLVED, HqpStatus.SOLVED_WITH_LIMIT_SLACK),
+            status=status,
+            fallback_level=fallback_level,
+            qdd=qdd,
+            tau=tau,
+            levels=results,
+            limit_slack=slack,
+            total_us=(time.perf_counter_ns() - t0) / 1e3,
+        )
+        self.last_result = res
+        return res
+
+    def compute(
+        self, st: RobotState, ref: TaskReference, actuation: JointSelection, t: float
+    ) -> NDArray[np.float64]:
+        xdd = self.task_acceleration(st, ref)
+        res = self.solve(st, xdd, actuation)
+        self.tau[:] = res.tau
+        return self.tau
