@@ -184,7 +184,9 @@ class QpBackend:
 
     name = "backend"
 
-    def solve(self, problem: QpProblem) -> QpSolution:
+    def solve(self, problem: QpProblem, max_iter: int | None = None) -> QpSolution:
+        """Solve ``problem``; ``max_iter`` overrides the backend's outer-iteration limit for
+        this solve (backends without one ignore it)."""
         raise NotImplementedError
 
 
@@ -203,7 +205,7 @@ class ProxsuiteBackend(QpBackend):
 
     name = "proxsuite"
 
-    def __init__(self, eps_abs: float = 1e-8, max_iter: int = 100, max_iter_in: int = 30) -> None:
+    def __init__(self, eps_abs: float = 1e-8, max_iter: int = 100, max_iter_in: int = 15) -> None:
         self.eps_abs = eps_abs
         self.max_iter = max_iter
         self.max_iter_in = max_iter_in
@@ -234,7 +236,7 @@ class ProxsuiteBackend(QpBackend):
         qp.init(p.H, p.g, p.A, p.b, p.C, p.l, p.u, p.lb, p.ub)
         return qp
 
-    def solve(self, problem: QpProblem) -> QpSolution:
+    def solve(self, problem: QpProblem, max_iter: int | None = None) -> QpSolution:
         t0 = time.perf_counter_ns()
         shape = (problem.n, problem.A.shape[0], problem.C.shape[0])
         qp = self._qp
@@ -255,6 +257,7 @@ class ProxsuiteBackend(QpBackend):
                 problem.ub,
                 update_preconditioner=False,
             )
+        qp.settings.max_iter = self.max_iter if max_iter is None else max(1, int(max_iter))
         qp.solve()
         res = qp.results
         status = res.info.status
@@ -284,7 +287,7 @@ class QpsolversBackend(QpBackend):
         self.name = solver
         self.options = options
 
-    def solve(self, problem: QpProblem) -> QpSolution:
+    def solve(self, problem: QpProblem, max_iter: int | None = None) -> QpSolution:
         t0 = time.perf_counter_ns()
         qpp = qpsolvers.Problem(
             problem.H,

@@ -772,11 +772,13 @@ def test_every_solve_is_bounded_in_iterations(shipped: str) -> None:
     r = robot(shipped)
     hqp = make_hqp(shipped)
     backend = hqp._backends[0]
-    limit = backend.max_iter * backend.max_iter_in  # type: ignore[attr-defined]
+    # the tick's budget, overshot by at most one outer iteration of inner ones
+    limit = hqp.iteration_budget + backend.max_iter_in  # type: ignore[attr-defined]
     st = RobotState(r)
     rng = np.random.default_rng(3)
     for _ in range(30):
         st.update(r.random_configuration(rng), rng.normal(0, 3.0, K))
         res = hqp.solve(st, rng.normal(0, 50.0, 3), JointSelection(K, (int(rng.integers(K)),)))
-        assert all(lv.iterations <= limit for lv in res.levels)
+        used = sum(lv.iterations for lv in res.levels if lv.name != "fallback")
+        assert used <= limit
         assert np.all(np.isfinite(res.tau))

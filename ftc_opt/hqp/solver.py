@@ -14,8 +14,9 @@ Levels are solved lexicographically: level j minimises the sum of its tasks' lea
 (:mod:`.tasks`) subject to the constraints and to C_i q̈ = C_i q̈_i* for every level i above it
 (the optimal image of a least-squares level is unique, so this is exactly its optimal set).
 
-Every tick ends in bounded time: each solve has iteration limits (no time limits, which would make
-results depend on the machine), and a failed solve falls back (:class:`HqpStatus`):
+Every tick ends in bounded time: the solves of one tick share an iteration budget (proxsuite inner
+iterations; no time limits, which would make results depend on the machine), and a failed or
+unaffordable solve falls back (:class:`HqpStatus`):
 
 * a level below the first fails: the solution of the levels above it is kept
   (``LOWER_LEVEL_FALLBACK``, with the level's name in ``fallback_level``);
@@ -114,6 +115,10 @@ class HierarchicalQP(Controller):
         backend: ``"proxsuite"`` or a qpsolvers name; each level keeps its own instance (warm
             starts).
         fallback_damping: K_d (1/s) of the task fallback ‖q̈ + K_d q̇‖².
+        iteration_budget: solver iterations (proxsuite inner iterations) shared by the levels of
+            one tick and the limit relaxation; a level that finds the budget spent is not
+            solved (the levels above it are kept). The task fallback has its own
+            ``fallback_iterations``.
     """
 
     name = "hqp"
@@ -127,6 +132,8 @@ class HierarchicalQP(Controller):
         gains: TaskGains | None = None,
         backend: str = "proxsuite",
         fallback_damping: float = 5.0,
+        iteration_budget: int = 800,
+        fallback_iterations: int = 150,
         name: str | None = None,
     ) -> None:
         super().__init__(robot, gains)
@@ -147,6 +154,13 @@ class HierarchicalQP(Controller):
         self.backend_name = backend
         make_backend(backend)  # validate the name now, not in the loop
         self.fallback_damping = float(fallback_damping)
+        if iteration_budget < 1 or fallback_iterations < 1:
+            raise ShapeError(
+                f"iteration budgets must be ≥ 1, got {iteration_budget}, {fallback_iterations}"
+            )
+        self.iteration_budget = int(iteration_budget)
+        self.fallback_iterations = int(fallback_iterations)
+        self._remaining = self.iteration_budget
         k = self.k
         gfs = [t for lv in self.levels for t in lv if isinstance(t, GfsTask)]
         self.anticipated = gfs[0].index.selection if gfs else None
@@ -159,6 +173,11 @@ class HierarchicalQP(Controller):
         self._eye = np.eye(k)
         self.last_result: HqpResult | None = None
         self._new_backends()
+
+    def _outer_limit(self, backend: QpBackend, iterations: int) -> int:
+        """Outer iterations that keep a proxsuite solve within ``iterations`` inner ones."""
+        inner = int(getattr(backend, "max_iter_in", 1))
+        return max(1, iterations // max(1, inner))
 
     def _new_backends(self) -> None:
         self._backends: list[QpBackend] = [
@@ -304,7 +323,9 @@ class HierarchicalQP(Controller):
             lb=np.concatenate([np.full(k, -big), lo]),
             ub=np.concatenate([np.full(k, big), hi]),
         )
-        sol = self._backends[-1].solve(prob)
+        backend = self._backends[-1]
+        sol = backend.solve(prob, self._outer_limit(backend, self._remaining))
+        self._remaining -= sol.iterations
         if not sol.found:
             return lo, hi, math.inf
         qdd = sol.z[:k]
@@ -327,7 +348,12 @@ class HierarchicalQP(Controller):
         self._problems[key] = prob
         if not _finite(prob):  # a NaN reference or state: no solver is asked (bounded tick)
             return prob, QpSolution(False, "not finite", np.zeros(self.k), code=QpStatus.NOT_FINITE)
-        return prob, self._backends[i].solve(prob)
+        if self._remaining <= 0:
+            return prob, QpSolution(False, "budget spent", np.zeros(self.k), code=QpStatus.MAX_ITER)
+        backend = self._backends[i]
+        sol = backend.solve(prob, self._outer_limit(backend, self._remaining))
+        self._remaining -= sol.iterations
+        return prob, sol
 
     def _fallback(self, ctx: TickContext) -> tuple[Array | None, LevelResult]:
         """q̈ minimising ‖q̈ + K_d q̇‖² under the failed-joint and torque constraints only."""
@@ -336,7 +362,8 @@ class HierarchicalQP(Controller):
         term = TaskTerms(self._eye, -self.fallback_damping * ctx.state.qd)
         prob = self.level_problem(ctx, [term], [], -free, free)
         if _finite(prob):
-            sol = self._backends[-2].solve(prob)
+            backend = self._backends[-2]
+            sol = backend.solve(prob, self._outer_limit(backend, self.fallback_iterations))
         else:
             sol = QpSolution(False, "not finite", np.zeros(k), code=QpStatus.NOT_FINITE)
         res = LevelResult("fallback", sol.found, sol.code, math.nan, sol.iterations, sol.solve_us)
@@ -345,6 +372,7 @@ class HierarchicalQP(Controller):
     def solve(self, st: RobotState, xdd_star: Array, actuation: JointSelection) -> HqpResult:
         """Solve every level at the current state; never raises (see the module docstring)."""
         t0 = time.perf_counter_ns()
+        self._remaining = self.iteration_budget
         ctx = TickContext(st, xdd_star, actuation, 0.0)
         k = self.k
         lb, ub = self.limit_box(ctx)
