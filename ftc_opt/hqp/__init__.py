@@ -75,7 +75,8 @@ class HqpSettings:
     regularisation_level: bool = True  # False: rely on the GFS level's μ term (one QP less)
     passive_damping: float = 0.0  # K_f of an optional level on failed joints, 1/s; 0: off
     passive_weight: float = 0.0  # w_f: the GFS level's μ term weighs failed joints (1 + w_f), -
-    failed_joint_damping: float = 0.0  # K_f of the failed-joint steering level, 1/s; 0: off
+    failed_joint_damping: float = 0.0  # K_d of the failed-joint steering level, 1/s
+    failed_joint_stiffness: float = 0.0  # K_p of that level, 1/s²; both 0: no such level
     failed_joint_box: bool = True  # False: no hard limit box on failed joints (steer instead)
 
 
@@ -100,8 +101,10 @@ def gfs_hqp(
         actuated_only=not s.failed_joint_box,
     )
     levels: list[list[Task]] = [[HandTask(s.task_levenberg, s.damping)]]
-    if s.failed_joint_damping > 0.0:
-        levels.append([FailedJointTask(robot.nq, s.failed_joint_damping, limit)])
+    if s.failed_joint_damping > 0.0 or s.failed_joint_stiffness > 0.0:
+        levels.append(
+            [FailedJointTask(robot.nq, s.failed_joint_damping, s.failed_joint_stiffness, limit)]
+        )
     if s.passive_damping > 0.0:
         levels.append([PassiveJointDampingTask(robot.nq, s.passive_damping)])
     if s.gfs_level:

@@ -227,26 +227,45 @@ class JointTrajectoryTask(Task):
 
 
 class FailedJointTask(Task):
-    """Steer the failed joints through the coupling: q̈_F = clip(−K_f q̇_F, lb_F, ub_F).
+    """Steer the failed joints through the coupling:
+    q̈_F = clip(K_p (q_F,0 − q_F) − K_d q̇_F, lb_F, ub_F).
 
-    The target damps a free joint's swing and, near a limit, brakes it at the largest viable
-    deceleration ``(lb, ub)`` of ``limit`` (a :class:`~.limits.JointLimit` evaluated at the same
-    tick, the box it does not impose on failed joints). As a least-squares level below the hand
-    it acts only in the hand's null space, as far as the coupling allows. No rows without a
-    failure.
+    q_F,0 is each joint's position at the first tick it is failed (held until it recovers), so
+    the target holds the joint where it failed, as a stiff PD law would if the joint had torque;
+    with K_p = 0 it only damps the swing. Near a limit the target is clipped to the largest
+    viable acceleration ``(lb, ub)`` of ``limit`` (a :class:`~.limits.JointLimit` evaluated at
+    the same tick, whose box may leave failed joints free). As a least-squares level below the
+    hand it acts only in the hand's null space, as far as the inertial coupling allows. No rows
+    without a failure.
     """
 
     name = "failed_joints"
 
-    def __init__(self, k: int, damping: float, limit: Any | None = None) -> None:
+    def __init__(
+        self, k: int, damping: float, stiffness: float = 0.0, limit: Any | None = None
+    ) -> None:
+        if damping < 0 or stiffness < 0:
+            raise ShapeError(f"damping and stiffness must be ≥ 0, got {damping}, {stiffness}")
         self.k = k
         self.damping = float(damping)
+        self.stiffness = float(stiffness)
         self.limit = limit
         self._eye = np.eye(k)
+        self._hold = np.zeros(k)
+        self._was_failed = np.zeros(k, dtype=bool)
+
+    def reset(self, q0: Array) -> None:
+        self._was_failed[:] = False
 
     def terms(self, ctx: TickContext) -> TaskTerms:
+        st = ctx.state
         F = list(ctx.actuation.failed)
-        target = -self.damping * ctx.state.qd[F]
+        now = np.zeros(self.k, dtype=bool)
+        now[F] = True
+        new = now & ~self._was_failed
+        self._hold[new] = st.q[new]
+        self._was_failed[:] = now
+        target = self.stiffness * (self._hold[F] - st.q[F]) - self.damping * st.qd[F]
         if self.limit is not None:
             lb, ub = self.limit.last_bounds
             target = np.minimum(np.maximum(target, lb[F]), ub[F])
