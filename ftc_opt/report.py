@@ -159,6 +159,19 @@ def _marker_blocks(text: str) -> list[str]:
 def render_block(key: str, out_dir: Path) -> str:
     """Markdown for a block key ``<experiment>/<robot>`` or ``bench/<name>``."""
     kind, name = key.split("/", 1)
+    if kind == "campaign_run":
+        run = out_dir / "campaigns" / name / "run.json"
+        if not run.exists():
+            return f"_{run} missing: run `ftc-opt campaign run {name}`_\n"
+        r = json.loads(run.read_text())
+        return (
+            f"Machine: {r.get('machine', '?')}\n\n"
+            "| campaign | engine | workers | episodes run | wall time | episodes per minute "
+            "| compile warm-up |\n|---|---|---|---|---|---|---|\n"
+            f"| {name} | {r['engine']} | {r['workers']} | {r['episodes_run']} | "
+            f"{r['wall_s'] / 60:.1f} min | {r['episodes_per_minute']:.1f} | "
+            f"{r.get('warm_up_s', float('nan')) / 60:.1f} min |\n"
+        )
     if kind == "campaign":
         tables = out_dir / "campaigns" / name / "tables.md"
         if not tables.exists():

@@ -241,7 +241,9 @@ def run_campaign(
     )
     if not pending:
         return prog
+    t_warm = time.perf_counter()
     warm_cache(pending, echo)
+    warm_s = time.perf_counter() - t_warm
     prov = provenance()
     bar = None
     if progress:
@@ -276,6 +278,7 @@ def run_campaign(
             "episodes_run": prog.finished,
             "episodes_skipped": prog.skipped,
             "wall_s": prog.wall_s,
+            "warm_up_s": warm_s,
             "episodes_per_minute": prog.episodes_per_minute,
             "machine": machine_description(),
             **prov,

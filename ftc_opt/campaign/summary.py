@@ -206,9 +206,11 @@ def markdown(summary: dict[str, Any], name: str) -> str:
     """The tables of docs/campaigns.md for one campaign summary."""
     meth = summary["methods"]
     dirty = " (dirty tree)" if summary.get("dirty") else ""
+    ran = ", ".join(str(c) for c in summary.get("episode_commits", [])) or "?"
     lines = [
         f"Campaign `{name}`: {summary['episodes']} episodes, {summary['crashed']} ended by an "
-        f"exception; commit {summary.get('commit')}{dirty}; digest `{summary['digest'][:16]}`.",
+        f"exception; episodes run at commit {ran}, summarised at {summary.get('commit')}{dirty}; "
+        f"digest `{summary['digest'][:16]}`.",
         "",
         "| robot | method | survived | rate (95 % CI) | halted before failure | halts by cause "
         "| survived: failure RMS / max error (median, mm) | mean 𝓕 "
