@@ -1,0 +1,153 @@
+"""Choose the `hqp_gfs` settings on the `tuning` campaign (its own seed), never on `standard`.
+
+Each candidate :class:`~ftc_opt.hqp.HqpSettings` runs the first ``--n`` scenarios of the `tuning`
+preset per robot (the same scenarios for every candidate); the rule: the candidate with the most
+survived episodes over both robots wins, ties broken by fewer `tracking_error` halts, then by the
+order below (simplest first). The winner becomes the default of ``HqpSettings`` and is judged on
+`standard` (docs/campaigns.md, docs/hqp.md).
+
+    python experiments/tune_hqp_campaign.py [--n 40] [--robot humanoid_arm panda]
+        [--candidate NAME ...] [--out results/tuning/hqp_campaign]
+
+Writes ``<out>/<robot>.json`` (one process per robot may run at once) with, per candidate, the
+survived count, halts by (cause, failure mode) and the slowest tick, and ``<out>/chosen.json``
+with the rule applied to every robot file present.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ftc_opt import atomic
+from ftc_opt.campaign.distribution import PRESETS, sample_scenario
+from ftc_opt.campaign.episode import build_schedule, build_trajectory, campaign_robot
+from ftc_opt.campaign.plant import JointSensor, build_plant
+from ftc_opt.hqp import HqpSettings, gfs_hqp
+from ftc_opt.indices import GfsIndex
+from ftc_opt.machine import machine_description, provenance
+from ftc_opt.methods import symbolic_dynamics
+from ftc_opt.simulation import hand_position, run_episode
+
+CANDIDATES: dict[str, HqpSettings] = {
+    "defaults_before": HqpSettings(
+        preview_time=0.35, self_motion_margin=0.25, posture_gain=0.0, damping=5.0
+    ),
+    "preview_0.2": HqpSettings(preview_time=0.2),
+    "preview_0.2_margin_0.1": HqpSettings(preview_time=0.2, self_motion_margin=0.1),
+    "no_failed_box": HqpSettings(failed_joint_box=False),
+    "hold_failed_100": HqpSettings(failed_joint_stiffness=100.0, failed_joint_damping=20.0),
+    "hold_failed_100_no_box": HqpSettings(
+        failed_joint_stiffness=100.0, failed_joint_damping=20.0, failed_joint_box=False
+    ),
+    "steer_failed_5_no_box": HqpSettings(failed_joint_damping=5.0, failed_joint_box=False),
+    "passive_5": HqpSettings(passive_damping=5.0),
+    "posture_25": HqpSettings(posture_gain=25.0, damping=10.0),
+    "posture_100": HqpSettings(posture_gain=100.0, damping=20.0),
+    "posture_100_preview_0.2": HqpSettings(posture_gain=100.0, damping=20.0, preview_time=0.2),
+}
+
+
+def run_candidate(name: str, robot_name: str, n: int) -> dict[str, Any]:
+    robot = campaign_robot(robot_name)
+    dyn = symbolic_dynamics(robot)
+    survived = 0
+    halts: Counter[str] = Counter()
+    slowest = 0.0
+    for i in range(n):
+        sc = sample_scenario(PRESETS["tuning"], robot, i)
+        q0 = np.array(sc.q0)
+        index = GfsIndex(robot, list(sc.anticipated), dynamics=dyn)
+        ctrl = gfs_hqp(robot, list(sc.anticipated), CANDIDATES[name], gfs_index=index)
+        res = run_episode(
+            robot,
+            ctrl,
+            build_trajectory(sc.motion, hand_position(robot, q0)),
+            build_schedule(robot, sc),
+            sc.duration,
+            q0=q0,
+            gfs_index=index,
+            plant=build_plant(robot, sc.plant),
+            sensor=None if sc.sensor.exact else JointSensor(sc.sensor),
+            progress=False,
+        )
+        survived += res.completed
+        if res.halt is not None:
+            halts[f"{res.halt['cause']}/{sc.primary.mode}"] += 1
+        if res.n_ticks:
+            slowest = max(slowest, float(res.tick_us.max()))
+    halts_sorted = dict(sorted(halts.items()))
+    return {"n": n, "survived": survived, "halts": halts_sorted, "max_tick_us": slowest}
+
+
+def choose(data: dict[str, Any], robots: list[str]) -> str | None:
+    """The rule of the module docstring, over candidates run on every robot."""
+    order = list(CANDIDATES)
+    full = [c for c in order if all(r in data.get(c, {}) for r in robots)]
+    if not full:
+        return None
+
+    def key(c: str) -> tuple[int, int, int]:
+        surv = sum(data[c][r]["survived"] for r in robots)
+        track = sum(
+            v for r in robots for k, v in data[c][r]["halts"].items() if k.startswith("tracking")
+        )
+        return (-surv, track, order.index(c))
+
+    return min(full, key=key)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--n", type=int, default=40)
+    ap.add_argument("--robot", nargs="+", default=["humanoid_arm", "panda"])
+    ap.add_argument("--candidate", nargs="+", default=list(CANDIDATES), choices=list(CANDIDATES))
+    ap.add_argument("--out", type=Path, default=Path("results/tuning/hqp_campaign"))
+    args = ap.parse_args()
+    for robot in args.robot:
+        path = args.out / f"{robot}.json"
+        for cand in args.candidate:
+            entry = run_candidate(cand, robot, args.n)
+            print(cand, robot, entry, flush=True)
+            old = json.loads(path.read_text()) if path.exists() else {}
+            data = old.get("candidates", {})
+            data[cand] = entry
+            atomic.write_json(
+                path,
+                {
+                    "preset": "tuning",
+                    "robot": robot,
+                    "settings": {c: repr(CANDIDATES[c]) for c in data},
+                    "candidates": data,
+                    "machine": machine_description(),
+                    **provenance(),
+                },
+            )
+    per_robot = {
+        p.stem: json.loads(p.read_text())["candidates"]
+        for p in sorted(args.out.glob("*.json"))
+        if p.stem != "chosen"
+    }
+    merged: dict[str, Any] = {}
+    for robot, cands in per_robot.items():
+        for cand, entry in cands.items():
+            merged.setdefault(cand, {})[robot] = entry
+    atomic.write_json(
+        args.out / "chosen.json",
+        {
+            "rule": "most survived over every robot; then fewest tracking_error halts; then order",
+            "robots": sorted(per_robot),
+            "chosen": choose(merged, sorted(per_robot)),
+            "survived": {c: {r: e["survived"] for r, e in v.items()} for c, v in merged.items()},
+            **provenance(),
+        },
+    )
+
+
+if __name__ == "__main__":
+    main()
