@@ -12,6 +12,7 @@ and :func:`as_selection` refuse one of another size (built for another robot) wi
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
@@ -79,9 +80,9 @@ class JointSelection:
             )
         return self
 
-    @property
+    @functools.cached_property
     def actuated(self) -> tuple[int, ...]:
-        """Indices of the joints with torque, ascending."""
+        """Indices of the joints with torque, ascending (computed once per selection)."""
         return tuple(i for i in range(self.k) if i not in self.failed)
 
     @property
