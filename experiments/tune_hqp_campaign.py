@@ -45,7 +45,11 @@ CANDIDATES: dict[str, HqpSettings] = {
     "hold_failed_100_no_box": HqpSettings(
         failed_joint_stiffness=100.0, failed_joint_damping=20.0, failed_joint_box=False
     ),
-    "steer_failed_5_no_box": HqpSettings(failed_joint_damping=5.0, failed_joint_box=False),
+    "preview_steer_5_no_box": HqpSettings(failed_joint_damping=5.0, failed_joint_box=False),
+    "preview_steer_5": HqpSettings(failed_joint_damping=5.0),
+    "preview_hold_25_no_box": HqpSettings(
+        failed_joint_damping=10.0, failed_joint_stiffness=25.0, failed_joint_box=False
+    ),
     "passive_5": HqpSettings(passive_damping=5.0),
     "posture_25": HqpSettings(posture_gain=25.0, damping=10.0),
     "posture_100": HqpSettings(posture_gain=100.0, damping=20.0),

@@ -784,50 +784,56 @@ def test_every_solve_is_bounded_in_iterations(shipped: str) -> None:
         assert np.all(np.isfinite(res.tau))
 
 
-def test_failed_joint_task_holds_where_the_joint_failed_and_respects_the_limit_box() -> None:
+def test_failed_joint_task_holds_where_the_joint_failed_within_its_preview_bounds() -> None:
     from ftc_opt.hqp import FailedJointTask
 
     r = robot("humanoid_arm")
-    lim = JointLimit(r, DT, A_BRAKE, MARGIN, 0.25, actuated_only=True)
-    task = FailedJointTask(K, damping=20.0, stiffness=100.0, limit=lim)
+    T, v, a = 0.2, 2.5, 5.0
+    task = FailedJointTask(r, damping=20.0, stiffness=100.0, preview_time=T, preview_speed=v,
+                           preview_brake=a, margin=MARGIN)  # fmt: skip
     task.reset(r.home)
     st = RobotState(r)
     healthy, failed = JointSelection.full(K), JointSelection(K, (3,))
     q = r.home.copy()
     st.update(q, np.zeros(K))
-    c = ctx(st, np.zeros(3), healthy)
-    lim.bounds(c)
-    assert task.terms(c).C.shape == (0, K)
-    q_fail = q.copy()
+    assert task.terms(ctx(st, np.zeros(3), healthy)).C.shape == (0, K)
     q[3] += 0.01  # moves before the failure: not where it is held
     st.update(q, np.zeros(K))
-    c = ctx(st, np.zeros(3), failed)
-    box = lim.bounds(c)
-    assert np.isinf(box[0][3]) and np.isinf(box[1][3])  # no hard box on the failed joint
-    t = task.terms(c)
+    t = task.terms(ctx(st, np.zeros(3), failed))
     np.testing.assert_allclose(t.C, np.eye(K)[[3]])
     np.testing.assert_allclose(t.d, [0.0])  # latched at the first failed tick
-    q2 = q.copy()
-    q2[3] += 0.05
-    qd = np.zeros(K)
-    qd[3] = 0.4
-    st.update(q2, qd)
-    c = ctx(st, np.zeros(3), failed)
-    lim.bounds(c)
-    lb, ub = lim.last_bounds
-    expected = np.clip(100.0 * (q[3] - q2[3]) - 20.0 * 0.4, lb[3], ub[3])
-    np.testing.assert_allclose(task.terms(c).d, [expected])
-    assert q_fail[3] != q[3]
-    # failed near its upper limit while moving towards it: the PD target (−K_d q̇) brakes less
-    # than the stop needs, so the target is the viable braking bound of the limit
+
+    def bounds(qj: float, vj: float) -> tuple[float, float]:
+        lb, ub = joint_limit_acceleration_bounds(
+            np.array([qj]), np.array([vj]), r.q_min[[3]], r.q_max[[3]], np.array([v]),
+            np.array([a]), T, MARGIN,
+        )  # fmt: skip
+        return float(lb[0]), float(ub[0])
+
+    for dq, vj in ((0.05, 0.4), (-0.2, -1.0), (0.0, 2.4)):
+        q2 = q.copy()
+        q2[3] += dq
+        qd = np.zeros(K)
+        qd[3] = vj
+        st.update(q2, qd)
+        lo, hi = bounds(q2[3], vj)
+        expected = np.clip(100.0 * (q[3] - q2[3]) - 20.0 * vj, lo, hi)
+        np.testing.assert_allclose(task.terms(ctx(st, np.zeros(3), failed)).d, [expected])
+    # failed near its upper limit while moving towards it: a light damping target (−q̇) brakes
+    # less than the preview needs, so the target is the preview's braking bound
+    task = FailedJointTask(r, damping=1.0, preview_time=T, preview_speed=v, preview_brake=a,
+                           margin=MARGIN)  # fmt: skip
     task.reset(r.home)
     q3 = r.home.copy()
-    q3[3] = r.q_max[3] - 0.03
+    q3[3] = r.q_max[3] - 0.1
     qd3 = np.zeros(K)
     qd3[3] = 1.0
     st.update(q3, qd3)
-    c = ctx(st, np.zeros(3), failed)
-    lim.bounds(c)
-    lb, ub = lim.last_bounds
-    assert ub[3] < -20.0
-    np.testing.assert_allclose(task.terms(c).d, [ub[3]])
+    lo, hi = bounds(q3[3], 1.0)
+    assert hi < -1.0
+    np.testing.assert_allclose(task.terms(ctx(st, np.zeros(3), failed)).d, [hi])
+    # and the limit box leaves the failed joint free when asked to
+    lim = JointLimit(r, DT, A_BRAKE, MARGIN, 0.25, actuated_only=True)
+    box = lim.bounds(ctx(st, np.zeros(3), failed))
+    assert np.isinf(box[0][3]) and np.isinf(box[1][3])
+    assert np.isfinite(lim.last_bounds[1][3])

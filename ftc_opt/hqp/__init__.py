@@ -77,6 +77,9 @@ class HqpSettings:
     passive_weight: float = 0.0  # w_f: the GFS level's μ term weighs failed joints (1 + w_f), -
     failed_joint_damping: float = 0.0  # K_d of the failed-joint steering level, 1/s
     failed_joint_stiffness: float = 0.0  # K_p of that level, 1/s²; both 0: no such level
+    failed_joint_preview: float = 0.2  # preview step of that level's viability bounds, s
+    failed_joint_speed: float = 2.5  # speed those bounds keep the failed joints under, rad/s
+    failed_joint_brake: float = 5.0  # deceleration those bounds assume, rad/s²
     failed_joint_box: bool = True  # False: no hard limit box on failed joints (steer instead)
 
 
@@ -103,7 +106,17 @@ def gfs_hqp(
     levels: list[list[Task]] = [[HandTask(s.task_levenberg, s.damping)]]
     if s.failed_joint_damping > 0.0 or s.failed_joint_stiffness > 0.0:
         levels.append(
-            [FailedJointTask(robot.nq, s.failed_joint_damping, s.failed_joint_stiffness, limit)]
+            [
+                FailedJointTask(
+                    robot,
+                    s.failed_joint_damping,
+                    s.failed_joint_stiffness,
+                    s.failed_joint_preview,
+                    s.failed_joint_speed,
+                    s.failed_joint_brake,
+                    s.limit_margin,
+                )
+            ]
         )
     if s.passive_damping > 0.0:
         levels.append([PassiveJointDampingTask(robot.nq, s.passive_damping)])

@@ -230,32 +230,67 @@ class FailedJointTask(Task):
     """Steer the failed joints through the coupling:
     q̈_F = clip(K_p (q_F,0 − q_F) − K_d q̇_F, lb_F, ub_F).
 
-    q_F,0 is each joint's position at the first tick it is failed (held until it recovers), so
-    the target holds the joint where it failed, as a stiff PD law would if the joint had torque;
-    with K_p = 0 it only damps the swing. Near a limit the target is clipped to the largest
-    viable acceleration ``(lb, ub)`` of ``limit`` (a :class:`~.limits.JointLimit` evaluated at
-    the same tick, whose box may leave failed joints free). As a least-squares level below the
-    hand it acts only in the hand's null space, as far as the inertial coupling allows. No rows
-    without a failure.
+    q_F,0 is each joint's position at the first tick it is failed (held until it recovers); with
+    K_p = 0 the target only damps the swing. ``(lb, ub)`` keep the joint's *predicted* motion
+    viable: the bounds of :func:`~.limits.joint_limit_acceleration_bounds` with the step
+    ``preview_time`` (s) instead of the control period, the speed limit ``preview_speed``
+    (rad/s, below the halting rule's 3 rad/s) and the deceleration ``preview_brake`` (rad/s²)
+    that the coupling can plausibly give, so that braking starts while it is still gentle. As a
+    least-squares level below the hand it acts only in the hand's null space, as far as the
+    inertial coupling allows. No rows without a failure.
     """
 
     name = "failed_joints"
 
     def __init__(
-        self, k: int, damping: float, stiffness: float = 0.0, limit: Any | None = None
+        self,
+        robot: Any,
+        damping: float,
+        stiffness: float = 0.0,
+        preview_time: float = 0.2,
+        preview_speed: float = 2.5,
+        preview_brake: float = 5.0,
+        margin: float = 0.02,
     ) -> None:
         if damping < 0 or stiffness < 0:
             raise ShapeError(f"damping and stiffness must be ≥ 0, got {damping}, {stiffness}")
+        if not (preview_time > 0 and preview_speed > 0 and preview_brake > 0):
+            raise ShapeError(
+                "preview_time, preview_speed and preview_brake must be positive, got "
+                f"{preview_time}, {preview_speed}, {preview_brake}"
+            )
+        k = robot.nq
+        self.robot = robot
         self.k = k
         self.damping = float(damping)
         self.stiffness = float(stiffness)
-        self.limit = limit
+        self.preview_time = float(preview_time)
+        self.preview_speed = float(preview_speed)
+        self.preview_brake = float(preview_brake)
+        self.margin = float(margin)
         self._eye = np.eye(k)
         self._hold = np.zeros(k)
         self._was_failed = np.zeros(k, dtype=bool)
 
     def reset(self, q0: Array) -> None:
         self._was_failed[:] = False
+
+    def preview_bounds(self, ctx: TickContext, F: list[int]) -> tuple[Array, Array]:
+        """(lb, ub) of the failed joints' accelerations (rad/s²), see the class docstring."""
+        from .limits import joint_limit_acceleration_bounds
+
+        r, st = self.robot, ctx.state
+        n = len(F)
+        return joint_limit_acceleration_bounds(
+            st.q[F],
+            st.qd[F],
+            r.q_min[F],
+            r.q_max[F],
+            np.full(n, self.preview_speed),
+            np.full(n, self.preview_brake),
+            self.preview_time,
+            self.margin,
+        )
 
     def terms(self, ctx: TickContext) -> TaskTerms:
         st = ctx.state
@@ -266,9 +301,9 @@ class FailedJointTask(Task):
         self._hold[new] = st.q[new]
         self._was_failed[:] = now
         target = self.stiffness * (self._hold[F] - st.q[F]) - self.damping * st.qd[F]
-        if self.limit is not None:
-            lb, ub = self.limit.last_bounds
-            target = np.minimum(np.maximum(target, lb[F]), ub[F])
+        if F:
+            lb, ub = self.preview_bounds(ctx, F)
+            target = np.minimum(np.maximum(target, lb), ub)
         return TaskTerms(self._eye[F], target)
 
 
