@@ -52,6 +52,10 @@ CANDIDATES: dict[str, HqpSettings] = {
     ),
     "passive_5": HqpSettings(passive_damping=5.0),
     "posture_25": HqpSettings(posture_gain=25.0, damping=10.0),
+    "fast_gfs": HqpSettings(preview_time=0.2, gfs_levenberg=1e-3),
+    "fast_gfs_margin_0.1": HqpSettings(
+        preview_time=0.2, gfs_levenberg=1e-3, self_motion_margin=0.1
+    ),
     "posture_100": HqpSettings(posture_gain=100.0, damping=20.0),
     "posture_100_preview_0.2": HqpSettings(posture_gain=100.0, damping=20.0, preview_time=0.2),
 }

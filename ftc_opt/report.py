@@ -159,6 +159,30 @@ def _marker_blocks(text: str) -> list[str]:
 def render_block(key: str, out_dir: Path) -> str:
     """Markdown for a block key ``<experiment>/<robot>`` or ``bench/<name>``."""
     kind, name = key.split("/", 1)
+    if kind == "hqp_tuning":
+        folder = out_dir / "tuning" / name
+        files = sorted(p for p in folder.glob("*.json") if p.stem != "chosen")
+        if not files:
+            return f"_no files in {folder}: run `python experiments/tune_hqp_campaign.py`_\n"
+        per = {p.stem: json.loads(p.read_text()) for p in files}
+        robots = sorted(per)
+        cands = list(dict.fromkeys(c for r in robots for c in per[r]["candidates"]))
+        chosen = folder / "chosen.json"
+        pick = json.loads(chosen.read_text())["chosen"] if chosen.exists() else None
+        lines = [
+            "| candidate | " + " | ".join(f"{r} survived" for r in robots) + " | halts |",
+            "|---|" + "---|" * len(robots) + "---|",
+        ]
+        for c in cands:
+            cells, halts = [], []
+            for r in robots:
+                e = per[r]["candidates"].get(c)
+                cells.append("–" if e is None else f"{e['survived']}/{e['n']}")
+                if e is not None:
+                    halts.append(f"{r}: " + ", ".join(f"{k} {v}" for k, v in e["halts"].items()))
+            mark = " (chosen)" if c == pick else ""
+            lines.append(f"| `{c}`{mark} | " + " | ".join(cells) + f" | {'; '.join(halts)} |")
+        return "\n".join(lines) + "\n"
     if kind == "campaign_run":
         run = out_dir / "campaigns" / name / "run.json"
         if not run.exists():
