@@ -239,7 +239,7 @@ def test_none_as_joint_list() -> None:
         r.joint_indices(None)  # type: ignore[arg-type]
     with pytest.raises(ArgumentTypeError, match="got None"):
         JointSelection.of(r, None)  # type: ignore[arg-type]
-    with pytest.raises(UnknownRobotError, match="valid robot names: .*humanoid_arm, panda"):
+    with pytest.raises(UnknownRobotError, match=r"valid robot names: .*humanoid_arm, panda"):
         load_robot(None)  # type: ignore[arg-type]
 
 
