@@ -150,7 +150,10 @@ def _campaign(args: argparse.Namespace) -> int:
         out = Path(args.out) / "campaigns" / dist.name
         run_campaign(dist, out, engine=args.engine, workers=args.workers, address=args.address)
         return 0
-    name = Path(args.campaign).stem if args.campaign.endswith(".toml") else args.campaign
+    try:  # a preset or TOML file: its distribution's name; else a campaign folder's name
+        name = load_distribution(args.campaign).name
+    except FtcError:
+        name = args.campaign
     folder = Path(args.out) / "campaigns" / name
     summary = write_summary(folder)
     for m, per in summary["methods"].items():

@@ -363,3 +363,31 @@ def test_smoke_digest_is_identical_across_engines_workers_and_hash_seeds(tmp_pat
     other = {(r["scenario_id"], r["method"]): r for r in CampaignStore(tmp_path / "c").records()}
     for r in recs:
         assert other[(r["scenario_id"], r["method"])]["outcome"] == r["outcome"]
+
+
+def test_summary_ignores_files_of_another_plan_and_reruns_crashed_episodes(tmp_path: Path) -> None:
+    out = tmp_path / "tiny"
+    run_campaign(TINY, out, engine="serial", progress=False, echo=lambda s: None)
+    store = CampaignStore(out)
+    recs = store.records()
+    ref = digest(recs)
+    # a file left by an earlier, different distribution in the same folder
+    stale = dict(recs[0], scenario_id="0000000000000000")
+    atomic.write_json(store.path("0000000000000000", stale["method"]), stale)
+    assert len(store.records()) == len(recs) and store.stale() == 1
+    assert write_summary(out, with_figures=False)["stale_files_ignored"] == 1
+    # a worker that died on every retry: recorded, not done, rerun on resume
+    victim = recs[1]
+    crash = engine_mod._crash_record(
+        Scenario.from_dict(victim["scenario"]), victim["method"], RuntimeError("node 10.0.0.7 lost")
+    )
+    atomic.write_json(store.path(victim["scenario_id"], victim["method"]), crash)
+    assert not store.done(victim["scenario_id"], victim["method"])
+    prog = run_campaign(TINY, out, engine="serial", progress=False, echo=lambda s: None)
+    assert prog.finished == 1
+    assert digest(store.records()) == ref
+    # exception messages do not enter the digest (types do)
+    a = dict(recs[0], outcome=crash["outcome"])
+    b = json.loads(json.dumps(a))
+    b["outcome"]["halt"]["exception"]["message"] = "node 10.0.0.9 lost"
+    assert digest([a]) == digest([b])

@@ -61,15 +61,49 @@ class CampaignStore:
         return self.episodes / f"{scenario_id}.{method}.json"
 
     def done(self, scenario_id: str, method: str) -> bool:
-        return self.path(scenario_id, method).is_file()
+        """True when the episode has a result; an episode whose worker died on every retry
+        (a ``crash`` record) is not done: a rerun tries it again."""
+        path = self.path(scenario_id, method)
+        if not path.is_file():
+            return False
+        return not json.loads(path.read_text(encoding="utf-8")).get("crash", False)
 
     def write(self, record: dict[str, Any]) -> Path:
         return atomic.write_json(self.path(record["scenario_id"], record["method"]), record)
 
-    def records(self) -> list[dict[str, Any]]:
-        """Every episode record, ordered by (robot, scenario index, method)."""
-        out = [json.loads(p.read_text()) for p in sorted(self.episodes.glob("*.json"))]
+    def records(self, only_planned: bool = True) -> list[dict[str, Any]]:
+        """The episode records, ordered by (robot, scenario index, method).
+
+        With ``only_planned`` (and a ``campaign.json``), only the episodes of the campaign's
+        current plan: files left by an earlier, different distribution in the same folder are
+        ignored (:meth:`stale` lists them).
+        """
+        out = [
+            json.loads(p.read_text(encoding="utf-8")) for p in sorted(self.episodes.glob("*.json"))
+        ]
+        planned = self.planned() if only_planned else None
+        if planned is not None:
+            out = [r for r in out if (r["scenario_id"], r["method"]) in planned]
         return sorted(out, key=lambda r: (r["robot"], r["index"], r["method"]))
+
+    def planned(self) -> set[tuple[str, str]] | None:
+        """The (scenario id, method) pairs of ``campaign.json``, None without one."""
+        meta = self.root / "campaign.json"
+        if not meta.is_file():
+            return None
+        data = json.loads(meta.read_text(encoding="utf-8"))
+        methods = data["distribution"]["methods"]
+        return {(sid, m) for sid in data["scenarios"] for m in methods}
+
+    def stale(self) -> int:
+        """Number of episode files not in the current plan."""
+        planned = self.planned()
+        if planned is None:
+            return 0
+        return sum(
+            (p.name.split(".")[0], p.name.split(".")[1]) not in planned
+            for p in self.episodes.glob("*.json")
+        )
 
 
 @dataclass
@@ -132,6 +166,7 @@ def _crash_record(sc: Scenario, method: str, exc: BaseException) -> dict[str, An
         "robot": sc.robot,
         "index": sc.index,
         "method": method,
+        "crash": True,
         "outcome": {
             "survived": False,
             "halt": {
@@ -139,7 +174,7 @@ def _crash_record(sc: Scenario, method: str, exc: BaseException) -> dict[str, An
                 "cause": "simulator_error",
                 "exception": {"type": type(exc).__name__, "message": str(exc)[:500]},
             },
-            "halt_phase": "pre",
+            "halt_phase": "crash",
             "phases": {"pre": None, "failure": None, "post": None},
             "n_ticks": 0,
             "log_sha256": None,

@@ -142,7 +142,7 @@ def run_campaign_episode(scenario: Scenario, method: str) -> dict[str, Any]:
         outcome: dict[str, Any] = {
             "survived": False,
             "halt": _exception_halt(exc),
-            "halt_phase": "pre",
+            "halt_phase": "crash",
             "phases": {"pre": None, "failure": None, "post": None},
             "n_ticks": 0,
             "log_sha256": None,

@@ -47,12 +47,26 @@ def wilson(s: int, n: int, z: float = Z95) -> tuple[float, float]:
     return max(0.0, centre - half), min(1.0, centre + half)
 
 
+def _hashed_outcome(outcome: dict[str, Any]) -> dict[str, Any]:
+    """The outcome without exception messages (a worker's crash message names processes and
+    hosts); the exception type stays."""
+    halt = outcome.get("halt")
+    if not halt or "exception" not in halt:
+        return outcome
+    exc = {"type": halt["exception"]["type"]}
+    return {**outcome, "halt": {**halt, "exception": exc}}
+
+
 def digest(records: list[dict[str, Any]]) -> str:
     """SHA-256 over (scenario id, method, outcome) of every record, in (robot, index, method)
-    order."""
+    order; exception messages are left out (their types are kept)."""
     h = hashlib.sha256()
     for r in sorted(records, key=lambda r: (r["robot"], r["index"], r["method"])):
-        item = {"scenario_id": r["scenario_id"], "method": r["method"], "outcome": r["outcome"]}
+        item = {
+            "scenario_id": r["scenario_id"],
+            "method": r["method"],
+            "outcome": _hashed_outcome(r["outcome"]),
+        }
         h.update(json.dumps(item, sort_keys=True, separators=(",", ":")).encode())
         h.update(b"\n")
     return h.hexdigest()
@@ -69,6 +83,11 @@ def _hist_percentile(hist: dict[int, int], q: float) -> float | None:
         if acc >= need:
             return float(math.sqrt(TICK_BINS[b] * TICK_BINS[b + 1]))  # geometric bin centre
     return float(TICK_BINS[max(hist) + 1])
+
+
+def _capped(x: float | None, cap: float) -> float | None:
+    """A bin-centre percentile never above the exact maximum."""
+    return None if x is None else min(x, cap)
 
 
 def _labels(rec: dict[str, Any]) -> dict[str, str]:
@@ -157,8 +176,8 @@ def summarise(records: list[dict[str, Any]]) -> dict[str, Any]:
                 "gfs_mean_mean": _mean(gfs),
             },
             "tick_us": {
-                "median": _hist_percentile(hist, 50),
-                "p99": _hist_percentile(hist, 99),
+                "median": _capped(_hist_percentile(hist, 50), tick_max),
+                "p99": _capped(_hist_percentile(hist, 99), tick_max),
                 "max": tick_max if hist else None,
             },
         }
@@ -357,6 +376,7 @@ def write_summary(campaign_dir: Path, with_figures: bool = True) -> dict[str, An
 
         raise CampaignError(f"no episode results in {store.episodes}: run the campaign first")
     summary = summarise(records)
+    summary["stale_files_ignored"] = store.stale()
     meta_path = campaign_dir / "campaign.json"
     if meta_path.exists():
         meta = json.loads(meta_path.read_text())

@@ -58,7 +58,7 @@ def _finite(p: QpProblem) -> bool:
     block decides (cheaper than elementwise tests in the 500 Hz loop).
     """
     total = float(p.H.sum()) + float(p.g.sum()) + float(p.A.sum()) + float(p.b.sum())
-    total += float(p.C.sum())
+    total += float(p.C.sum()) + float(p.l.sum()) + float(p.u.sum())
     if not math.isfinite(total):
         return False
     return not (math.isnan(float(p.lb.sum())) or math.isnan(float(p.ub.sum())))
@@ -385,7 +385,7 @@ class HierarchicalQP(Controller):
         for i in range(len(self.levels)):
             terms = self.level_terms(ctx, i)
             _, sol = self._solve_level(i, ctx, terms, kept, lb, ub)
-            if not sol.found and i == 0 and slack == 0.0:
+            if not sol.found and i == 0 and slack == 0.0 and sol.code is not QpStatus.NOT_FINITE:
                 lb, ub, slack = self.limit_relaxation(ctx, lb, ub)
                 _, sol = self._solve_level(i, ctx, terms, kept, lb, ub)
             name = self.level_names[i]
@@ -422,6 +422,7 @@ class HierarchicalQP(Controller):
         else:
             qdd = z.copy()
             tau[:] = st.A @ qdd + st.h
+        tau[~np.isfinite(tau)] = 0.0  # only with a non-finite state (SAFE_TORQUE)
         tau[list(actuation.failed)] = 0.0
         np.clip(tau, -self._tau_lim, self._tau_lim, out=tau)
         if status is HqpStatus.SOLVED and slack > 0.0:
