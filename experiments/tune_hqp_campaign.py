@@ -56,6 +56,9 @@ CANDIDATES: dict[str, HqpSettings] = {
     "fast_gfs_margin_0.1": HqpSettings(
         preview_time=0.2, gfs_levenberg=1e-3, self_motion_margin=0.1
     ),
+    "fast_gfs_margin_0.1_mu1e-5": HqpSettings(
+        preview_time=0.2, gfs_levenberg=1e-3, self_motion_margin=0.1, task_levenberg=1e-5
+    ),
     "posture_100": HqpSettings(posture_gain=100.0, damping=20.0),
     "posture_100_preview_0.2": HqpSettings(posture_gain=100.0, damping=20.0, preview_time=0.2),
 }

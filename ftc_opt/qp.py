@@ -205,7 +205,7 @@ class ProxsuiteBackend(QpBackend):
 
     name = "proxsuite"
 
-    def __init__(self, eps_abs: float = 1e-8, max_iter: int = 100, max_iter_in: int = 15) -> None:
+    def __init__(self, eps_abs: float = 1e-7, max_iter: int = 100, max_iter_in: int = 15) -> None:
         self.eps_abs = eps_abs
         self.max_iter = max_iter
         self.max_iter_in = max_iter_in

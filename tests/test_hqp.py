@@ -51,6 +51,9 @@ SETTINGS = HqpSettings()
 # returned, so the exact lexicographic comparison switches it off.
 LEX = HqpSettings(self_motion_margin=SETTINGS.limit_margin)
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+TOL_PROX = 5e-5
+"""Residual tolerance of a proxsuite level against the exact reference: its absolute tolerance
+(1e-7 on the KKT residuals) over a smallest singular value of J of order 0.01."""
 
 
 def make_hqp(
@@ -154,7 +157,7 @@ def reference_hqp(
     tau = (-scale * r.tau_max, scale * r.tau_max)
     # 1. hand task ‖J q̈ − (ẍ* − J̇q̇)‖² + μ₁ ‖q̈ + K_d q̇‖² (μ₁ makes the optimum unique)
     J, d1 = st.J, xdd - st.Jdqd
-    mu1 = s.task_levenberg
+    mu1 = s.task_levenberg  # 1e-10 by default: the exact least-squares task
     P1, f1 = J.T @ J + mu1 * np.eye(K), -J.T @ d1 + mu1 * s.damping * st.qd
     x1 = _daqp_level(st, P1, f1, [], acc, tau, failed)
     if x1 is None:
@@ -234,7 +237,7 @@ def test_levels_equal_an_independent_lexicographic_solve(shipped: str, case: str
         n_lossy += ref.r_task > 0.1
         levels = res.levels
         assert levels[0].name == "hand" and levels[0].found
-        assert levels[0].residual == pytest.approx(ref.r_task, abs=1e-5 * (1 + ref.r_task))
+        assert levels[0].residual == pytest.approx(ref.r_task, abs=TOL_PROX * (1 + ref.r_task))
         # level 1 alone: its QpProblem from level_problem, a fresh backend
         c = ctx(st, xdd, act)
         lb, ub = (a.copy() for a in hqp.limit_box(c))
@@ -242,7 +245,7 @@ def test_levels_equal_an_independent_lexicographic_solve(shipped: str, case: str
         alone = ProxsuiteBackend().solve(hqp.level_problem(c, task, [], lb, ub))
         assert alone.found
         r_alone = float(np.linalg.norm(task[0].C @ alone.z - task[0].d))
-        assert r_alone == pytest.approx(ref.r_task, abs=1e-5 * (1 + ref.r_task))
+        assert r_alone == pytest.approx(ref.r_task, abs=TOL_PROX * (1 + ref.r_task))
         if len(levels) > 1 and levels[1].found:
             assert levels[1].name == "gfs"
             assert levels[1].residual == pytest.approx(ref.r_gfs, abs=1e-5 * (1 + ref.r_gfs))
@@ -563,7 +566,7 @@ def test_unmeetable_limit_bounds_brake_at_full_torque(shipped: str) -> None:
 # ---------------------------------------------------------------------- backends
 # level-residual tolerance per backend: the qpsolvers proxqp backend runs at qpsolvers' default
 # precision (see test_qp.py's accuracy test)
-RESIDUAL_TOL = {"proxsuite": 1e-5, "daqp": 1e-6, "osqp": 1e-4, "proxqp": 1e-3}
+RESIDUAL_TOL = {"proxsuite": TOL_PROX, "daqp": 1e-6, "osqp": 1e-4, "proxqp": 1e-3}
 
 
 @pytest.mark.parametrize("backend", available_backends())

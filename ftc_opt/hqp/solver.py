@@ -117,6 +117,9 @@ class HierarchicalQP(Controller):
             one tick and the limit relaxation; a level that finds the budget spent is not
             solved (the levels above it are kept). The task fallback has its own
             ``fallback_iterations``.
+        retry_damping: μ of the damped least squares the first level is retried with once when
+            its solver reaches its iteration limit (a near-singular Hessian), before falling
+            back.
     """
 
     name = "hqp"
@@ -132,6 +135,7 @@ class HierarchicalQP(Controller):
         fallback_damping: float = 5.0,
         iteration_budget: int = 800,
         fallback_iterations: int = 150,
+        retry_damping: float = 1e-5,
         name: str | None = None,
     ) -> None:
         super().__init__(robot, gains)
@@ -157,6 +161,7 @@ class HierarchicalQP(Controller):
                 f"iteration budgets must be ≥ 1, got {iteration_budget}, {fallback_iterations}"
             )
         self.iteration_budget = int(iteration_budget)
+        self.retry_damping = float(retry_damping)
         self.fallback_iterations = int(fallback_iterations)
         self._remaining = self.iteration_budget
         k = self.k
@@ -388,6 +393,11 @@ class HierarchicalQP(Controller):
             if not sol.found and i == 0 and slack == 0.0 and sol.code is not QpStatus.NOT_FINITE:
                 lb, ub, slack = self.limit_relaxation(ctx, lb, ub)
                 _, sol = self._solve_level(i, ctx, terms, kept, lb, ub)
+            if not sol.found and i == 0 and sol.code is QpStatus.MAX_ITER:
+                # A least-squares level with a near-singular Hessian (JᵀJ + μ₁ I, μ₁ tiny) can
+                # stall the solver: retry once with a damped least squares (μ = retry_damping).
+                damped = [*terms, TaskTerms(np.zeros((0, k)), np.zeros(0), mu=self.retry_damping)]
+                _, sol = self._solve_level(i, ctx, damped, kept, lb, ub)
             name = self.level_names[i]
             if not sol.found:
                 results.append(
