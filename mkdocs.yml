@@ -93,6 +93,7 @@ nav:
   - Results: results.md
   - Timing: timing.md
   - Fault campaigns: campaigns.md
+  - The hierarchical QP: hqp.md
   - API reference:
       - api/index.md
       - Models and dynamics:

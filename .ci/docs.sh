@@ -17,7 +17,7 @@ fi
 # Link problems are reported at "info" level (mkdocs.yml) only because results.md, timing.md and
 # campaigns.md link repository files outside docs/; on any other page they are errors.
 if grep -E "Doc file '[^']+' contains" "$log" \
-    | grep -vE "Doc file '(results|timing|campaigns)\.md' contains a link '\.\./"; then
+    | grep -vE "Doc file '(results|timing|campaigns|hqp)\.md' contains a link '\.\./"; then
     echo "docs: broken links (above) in pages of the site" >&2
     exit 1
 fi
