@@ -1,0 +1,87 @@
+"""The library never imports the application layer.
+
+Application: the method registry, the paper's experiments, the report, figures, benchmarks, the
+CLI and the campaign runner (episode, engine, summary). Library: everything else, the campaign's
+scenario distribution and plant model included. The import graph is read from the source (every
+``import`` statement, those inside functions too), so a lazy import counts as well.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import ftc_opt
+
+ROOT = Path(ftc_opt.__file__).resolve().parent
+APPLICATION = {
+    "ftc_opt.methods",
+    "ftc_opt.experiments",
+    "ftc_opt.report",
+    "ftc_opt.figures",
+    "ftc_opt.bench",
+    "ftc_opt.cli",
+    "ftc_opt.campaign.episode",
+    "ftc_opt.campaign.engine",
+    "ftc_opt.campaign.summary",
+}
+
+
+def _module_name(path: Path) -> str:
+    rel = path.relative_to(ROOT.parent).with_suffix("")
+    parts = list(rel.parts)
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+    return ".".join(parts)
+
+
+def _imports(path: Path) -> set[str]:
+    """ftc_opt modules imported by the file (relative imports resolved)."""
+    name = _module_name(path)
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    out: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            out |= {a.name for a in node.names if a.name.startswith("ftc_opt")}
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            if not mod.startswith("ftc_opt"):
+                continue
+            out.add(mod)
+            out |= {f"{mod}.{a.name}" for a in node.names}  # `from pkg import module`
+    return out
+
+
+def _graph() -> dict[str, set[str]]:
+    files = {_module_name(p): p for p in ROOT.rglob("*.py")}
+    return {m: {i for i in _imports(p) if i in files and i != m} for m, p in files.items()}
+
+
+def test_the_graph_is_read_from_the_source() -> None:
+    g = _graph()
+    assert "ftc_opt.hqp.solver" in g["ftc_opt.hqp"]
+    assert "ftc_opt.methods" in g["ftc_opt.campaign.episode"]  # the application does import it
+    assert "ftc_opt.robot" in g["ftc_opt.campaign.distribution"]
+
+
+def test_library_modules_never_reach_the_application() -> None:
+    g = _graph()
+    bad = {}
+    for mod in g:
+        if mod in APPLICATION:
+            continue
+        seen, stack = set(), [mod]
+        while stack:
+            m = stack.pop()
+            for n in g.get(m, ()):
+                if n not in seen:
+                    seen.add(n)
+                    stack.append(n)
+        reached = sorted(seen & APPLICATION)
+        if reached:
+            bad[mod] = reached
+    assert not bad, bad
