@@ -231,6 +231,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None, help="Ray workers (default: all CPUs)")
     p.add_argument("--address", default=None, help="join the Ray cluster at this address")
     p.add_argument("--docs", default="docs", help="summary: docs folder to refresh ('' = none)")
+    out_option(p)
     p.set_defaults(func=_campaign)
     p = sub.add_parser("docs", help="refresh the tables of docs/*.md from results/")
     p.add_argument("--docs", default="docs")

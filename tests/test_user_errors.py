@@ -216,3 +216,12 @@ def test_cli_with_an_unknown_mujoco_gl(tmp_path: Path) -> None:
     )
     assert proc.returncode != 0 and "RenderError" in proc.stderr
     assert "MUJOCO_GL='bogus'" in proc.stderr and "egl" in proc.stderr
+
+
+def test_cli_campaign_accepts_out_after_the_subcommand(tmp_path: Path) -> None:
+    from ftc_opt.cli import build_parser
+
+    args = build_parser().parse_args(["campaign", "summary", "smoke", "--out", str(tmp_path)])
+    assert args.out == str(tmp_path)
+    args = build_parser().parse_args(["--out", str(tmp_path), "campaign", "run", "smoke"])
+    assert args.out == str(tmp_path)
