@@ -539,6 +539,7 @@ def test_render_three_frames(tmp_path: Path) -> None:
 
     with imageio.get_reader(str(out)) as reader:
         assert reader.count_frames() == 3
+    assert [p.name for p in tmp_path.iterdir()] == ["ep.mp4"]  # encoded aside, then renamed
 
 
 def test_halt_on_badly_shaped_command_and_progress_bar(capsys: pytest.CaptureFixture[str]) -> None:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import copy
 import math
 import os
+import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -161,9 +162,14 @@ def render_episode(
     green = np.array([0.1, 0.85, 0.2, 0.8], dtype=np.float32)
     red = np.array([0.9, 0.15, 0.1, 1.0], dtype=np.float32)
     blue = np.array([0.2, 0.35, 0.95, 1.0], dtype=np.float32)
+    # Encode into a temporary file beside the destination, then rename it into place, so an
+    # interrupted render never leaves a truncated video under the final name.
+    fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".mp4")
+    os.close(fd)
+    tmp = Path(tmp_name)
     try:
         writer = imageio.get_writer(
-            str(path),
+            str(tmp),
             format="FFMPEG",  # type: ignore[arg-type]
             mode="I",
             fps=fps,
@@ -174,6 +180,7 @@ def render_episode(
         )
     except Exception as exc:
         renderer.close()
+        tmp.unlink(missing_ok=True)
         raise RenderError(
             f"cannot open an FFMPEG writer (pip install imageio-ffmpeg): {exc}"
         ) from exc
@@ -204,7 +211,10 @@ def render_episode(
                 )
                 scene.ngeom += 1
             writer.append_data(renderer.render())
+        writer.close()
+        os.replace(tmp, path)
     finally:
         writer.close()
         renderer.close()
+        tmp.unlink(missing_ok=True)
     return path
