@@ -11,8 +11,9 @@ joint-space inertia, h = b + g). Constraints of every level, never relaxed:
                     slack (one extra QP, reported as ``limit_slack``).
 
 Levels are solved lexicographically: level j minimises the sum of its tasks' least-squares terms
-(:mod:`.tasks`) subject to the constraints and to C_i q̈ = C_i q̈_i* for every level i above it
-(the optimal image of a least-squares level is unique, so this is exactly its optimal set).
+(:mod:`.tasks`) subject to the constraints and to C_i q̈ = C_i q̈* for every level i above it
+(the optimal image of a least-squares level is unique, so this is exactly its optimal set), with
+q̈* the latest solution, so that the kept equalities are consistent with each other.
 
 Every tick ends in bounded time: the solves of one tick share an iteration budget (proxsuite inner
 iterations; no time limits, which would make results depend on the machine), and a failed or
@@ -416,6 +417,12 @@ class HierarchicalQP(Controller):
                     name, True, sol.code, math.sqrt(float(err @ err)), sol.iterations, sol.solve_us
                 )
             )
+            # Every kept optimum is re-evaluated at the newest solution: z satisfies the levels
+            # above to the solver's tolerance, so C_j z is their optimal image too, and the
+            # equalities handed down stay mutually consistent (with several failed joints the
+            # kept rows can outnumber the variables, and right-hand sides taken from different
+            # solutions would contradict each other at the tolerance).
+            kept = [(Cj, Cj @ z) for Cj, _ in kept]
             kept.append((C.copy(), achieved))
             if i == 0 and slack == 0.0 and len(self.levels) > 1:
                 lb, ub = self._lower_box(ctx, lb, ub, z)
