@@ -183,7 +183,7 @@ def run_failure_scenario(
     gfs = GfsIndex(robot, [jn], dynamics=symbolic_dynamics(robot))
     log = result_path(out_dir, scenario.name, robot.name, method, "npz")
     trajectory = scenario.trajectory(x0)
-    _give_preview(controller, trajectory)
+    give_preview(controller, trajectory)
     res = run_episode(
         robot,
         controller,
@@ -200,7 +200,7 @@ def run_failure_scenario(
     return _write(data, result_path(out_dir, scenario.name, robot.name, method, "json"))
 
 
-def _give_preview(controller: object, trajectory: Trajectory) -> None:
+def give_preview(controller: object, trajectory: Trajectory) -> None:
     """Predictive controllers (the MPC) see the hand reference over their horizon."""
     setter = getattr(controller, "set_trajectory", None)
     if callable(setter):
@@ -258,7 +258,7 @@ def run_table1(robot: RobotModel, method: str, out_dir: Path) -> dict[str, Any]:
         gfs = GfsIndex(robot, [jn], dynamics=symbolic_dynamics(robot))
         tag = f"q{joint + 1}"
         log = result_path(out_dir, "table1", robot.name, f"{method}_{tag}", "npz")
-        _give_preview(controller, Regulation(x0))
+        give_preview(controller, Regulation(x0))
         res = run_episode(
             robot,
             controller,

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from ..experiments import give_preview
 from ..indices import GfsIndex
 from ..methods import make_controller, symbolic_dynamics
 from ..robot import RobotModel, load_robot
@@ -121,9 +122,7 @@ def run_campaign_episode(scenario: Scenario, method: str) -> dict[str, Any]:
         plant = build_plant(robot, scenario.plant)
         sensor = None if scenario.sensor.exact else JointSensor(scenario.sensor)
         controller = make_controller(robot, method, list(scenario.anticipated))
-        setter = getattr(controller, "set_trajectory", None)
-        if callable(setter):  # predictive controllers (the MPC) see the reference ahead
-            setter(trajectory)
+        give_preview(controller, trajectory)
         gfs = GfsIndex(robot, list(scenario.anticipated), dynamics=symbolic_dynamics(robot))
         build_s = time.perf_counter() - t_wall
         res = run_episode(
