@@ -191,6 +191,66 @@ def test_no_false_alarm_with_model_error_and_sensor_noise() -> None:
     assert ctl.isolator.decisions == []
 
 
+def test_onset_scan_equals_the_brute_force_scan() -> None:
+    """The batched onset scan (impulse response, all candidate onsets at once) picks the onset a
+    brute-force scan picks (each candidate fitted tick by tick with the recursive chains, its
+    error summed over the window), with the same fit and the same chain states afterwards."""
+    from ftc_opt.detection import FaultIsolator
+
+    r = robot(ROBOT)
+    rng = np.random.default_rng(3)
+    iso = FaultIsolator(r, dt=0.002, velocity_filter=0.3, differenced=True)
+    k, n_h = r.nq, iso.settings.history
+    j = 2
+    for trial in range(4):
+        iso.reset()
+        onset = 140 + 7 * trial
+        for i in range(200):
+            tau = np.sin(0.05 * i + np.arange(k)) * (3.0 + trial)
+            iso._e_hist[i % n_h] = rng.normal(size=k) * 0.05
+            iso._tau_hist[i % n_h] = tau
+            iso._qd_hist[i % n_h] = rng.normal(size=k) * (0.3 if trial % 2 else 0.0)
+            iso._n = i + 1
+        # an actuator at 40 % from `onset`: e = (s - 1) φ with φ restarted there
+        ref = iso._new_fit()
+        for i in range(onset, iso._n):
+            ref.add(float(iso._tau_hist[i % n_h, j]), 0.0, float(iso._qd_hist[i % n_h, j]))
+            iso._e_hist[i % n_h, j] += -0.6 * ref.phi
+        iso.threshold[:] = 0.2
+        iso._detect(j)
+        first = iso._n - min(iso._n, n_h) + 1
+        scores = []
+        for k0 in range(first, int(iso._onset[j]) + 20):
+            fit, rows, es = iso._new_fit(), [], []
+            for i in range(first, iso._n):
+                e = float(iso._e_hist[i % n_h, j])
+                if i >= k0:
+                    fit.add(float(iso._tau_hist[i % n_h, j]), e, float(iso._qd_hist[i % n_h, j]))
+                    rows.append(fit._x.copy())
+                es.append(e if i >= k0 else 0.0)
+            c = fit.coefficients()
+            pre = np.array([iso._e_hist[i % n_h, j] for i in range(first, k0)])
+            post = np.array(es[k0 - first :]) - (np.array(rows) @ c if rows else 0.0)
+            scores.append((float(pre @ pre + post @ post), k0, fit))
+        scores = [x for x in scores if x[1] <= iso._n - 1]
+        got = iso._fits[j]
+        best = min(scores, key=lambda x: x[0])
+        # the batched scan considers onsets up to the middle of the excursion's first half
+        assert abs(int(iso._onset[j]) - onset) <= 1
+        assert int(iso._onset[j]) == best[1] or abs(
+            best[0] - next(x[0] for x in scores if x[1] == int(iso._onset[j]))
+        ) < 1e-9 * max(1.0, best[0])
+        ref_fit = next(x[2] for x in scores if x[1] == int(iso._onset[j]))
+        np.testing.assert_allclose(got.S, ref_fit.S, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(got.g, ref_fit.g, rtol=1e-9, atol=1e-9)
+        assert got.count == ref_fit.count
+        for a, b in ((got._tau, ref_fit._tau), (got._v, ref_fit._v), (got._c, ref_fit._c)):
+            assert a is not None and b is not None
+            np.testing.assert_allclose(a.state(), b.state(), rtol=1e-9, atol=1e-12)
+        assert got.scale(0.0) == pytest.approx(0.4, abs=0.05)
+        iso.modes[j] = JointMode.HEALTHY
+
+
 def test_isolation_settings_are_validated() -> None:
     with pytest.raises(DetectionConfigError, match="free_scale"):
         IsolationSettings(free_scale=0.9, healthy_scale=0.5)

@@ -167,6 +167,15 @@ class _Chain:
         self.out = x
         return x
 
+    def state(self) -> list[float]:
+        """The chain's internal state (last input, velocity filter, observer, stages)."""
+        return [self.last, self.filt, self.obs, *self.stage]
+
+    def set_state(self, v: NDArray[np.float64]) -> None:
+        self.last, self.filt, self.obs = float(v[0]), float(v[1]), float(v[2])
+        self.stage = [float(y) for y in v[3:]]
+        self.out = self.stage[-1] if self.stage else self.obs
+
 
 FRICTION_PRIOR = (1.0, 2.0)
 """Scales (N m s/rad, N m) of the viscous and Coulomb friction the fit allows at a failed joint
@@ -197,12 +206,17 @@ class _Fit:
     def s_pp(self) -> float:
         return float(self.S[0, 0])
 
-    def add(self, tau_prev: float, e: float, qd: float = 0.0) -> None:
+    def advance(self, tau_prev: float, qd: float = 0.0) -> None:
+        """Step the regressors' chains by one tick (x = the new regressor row)."""
         x = self._x
         x[0] = self.phi = self._tau.step(tau_prev)
         if self._v is not None and self._c is not None:
             x[1] = self._v.step(-qd)
             x[2] = self._c.step(-math.copysign(1.0, qd) if qd != 0.0 else 0.0)
+
+    def add(self, tau_prev: float, e: float, qd: float = 0.0) -> None:
+        self.advance(tau_prev, qd)
+        x = self._x
         f = self.forget
         self.S *= f
         self.S += np.outer(x, x, out=self._xx)
@@ -251,6 +265,8 @@ class FaultIsolator:
         self._probe_amp = s.probe_fraction * robot.tau_max
         self._baseline_rate = min(1.0, self.dt / s.baseline_time) if s.baseline_time > 0 else 1.0
         self._forget = math.exp(-self.dt / s.recovery_time) if s.recovery_time > 0 else 0.0
+        self._impulse: Array | None = None
+        self._impulse_states = np.zeros((0, 0))
         self.reset()
 
     def reset(self) -> None:
@@ -281,15 +297,17 @@ class FaultIsolator:
         self.actuation = JointSelection(k, ())
         self._t = 0.0
 
-    def _new_fit(self, forget: float = 1.0, friction: bool = True) -> _Fit:
-        chain = (
+    def _chain_args(self) -> tuple[float, float, int, float, bool]:
+        return (
             self._a,
             self._b,
             self.settings.residual_stages,
             self.velocity_filter,
             self.differenced,
         )
-        return _Fit(chain, forget, friction)
+
+    def _new_fit(self, forget: float = 1.0, friction: bool = True) -> _Fit:
+        return _Fit(self._chain_args(), forget, friction)
 
     @property
     def threshold_floor_per_joint(self) -> Array:
@@ -385,28 +403,35 @@ class FaultIsolator:
                 self._follow(j, float(e[j]), float(tau_prev[j]), float(qd[j]))
         return self.actuation
 
-    def _fit_from(self, j: int, k0: int) -> tuple[_Fit, float]:
-        """The fit of joint j with its chains restarted at tick k₀, and its squared error over
-        the ticks from k₀ to now."""
-        n_h = self.settings.history
-        fit = self._new_fit()
-        rows, es = [], []
-        for i in range(k0, self._n):
-            e = float(self._e_hist[i % n_h, j])
-            fit.add(float(self._tau_hist[i % n_h, j]), e, float(self._qd_hist[i % n_h, j]))
-            rows.append(fit._x.copy())
-            es.append(e)
-        c = fit.coefficients()
-        resid = np.asarray(es) - np.asarray(rows) @ c
-        return fit, float(resid @ resid)
+    def _impulse_matrix(self) -> Array:
+        """T (history × history), T[k, i] = h[k − i]: the residual chain's response at tick k
+        to a unit input at tick i, the chain at rest before i. The chain is linear and time-
+        invariant, so a regressor restarted at k₀ is φ = T u, with u zeroed before k₀."""
+        if self._impulse is None:
+            n = self.settings.history
+            chain = _Chain(*self._chain_args())
+            states = []
+            for i in range(n):
+                chain.step(1.0 if i == 0 else 0.0)
+                states.append(chain.state())
+            self._impulse_states = np.array(states)
+            h = self._impulse_states[:, -1]
+            lag = np.arange(n)[:, None] - np.arange(n)[None, :]
+            self._impulse = np.where(lag >= 0, h[np.clip(lag, 0, n - 1)], 0.0)
+        return self._impulse
 
     def _detect(self, j: int) -> None:
         """Fault at joint j: find the onset, fit ŝ from it, announce the joint free-swinging.
 
-        The onset k₀ is the start of the excursion (the last tick before it with |e| below
-        ``onset_fraction`` θ, or as far back as the history goes); the fit is then tried with
-        φ restarted at every tick of the excursion's first half, scored over the same ticks (φ = 0
-        before its start), and the best one is kept: the fault began where e = (s − 1) φ fits."""
+        The excursion is the run of ticks back from now with |e| above ``onset_fraction`` θ
+        (``back`` ticks, or as far back as the history goes). Every candidate onset k₀ from
+        ``back`` ticks before the excursion to the middle of its first half is scored by the
+        least-squares error of e = (s − 1) φ + friction with the regressors restarted at k₀,
+        over the whole scanned window (e itself before k₀, where the regressors are zero); the
+        best k₀ is kept: the fault began where the model fits. All candidates are fitted at once
+        from the chain's impulse response (a few small matrix products, a bounded cost), and the
+        kept fit's chains are set to the state they reach from k₀ (again from the impulse
+        response), so that it continues tick by tick."""
         s = self.settings
         n_h = s.history
         depth = min(self._n, n_h)
@@ -416,16 +441,45 @@ class FaultIsolator:
             back += 1
         start = self._n - back
         first = max(self._n - depth + 1, start - back)  # the scan may start before the onset
-        best: tuple[float, _Fit, int] | None = None
-        for k0 in range(first, start + max(1, back // 2)):
-            fit, sse = self._fit_from(j, k0)
-            pre = self._e_hist[[i % n_h for i in range(first, k0)], j]
-            sse += float(np.sum(pre**2))
-            if best is None or sse < best[0]:
-                best = (sse, fit, k0)
-        assert best is not None
-        self._fits[j] = best[1]
-        self._onset[j] = best[2]
+        rows = np.arange(first, self._n) % n_h
+        e = self._e_hist[rows, j]
+        tau = self._tau_hist[rows, j]
+        qd = self._qd_hist[rows, j]
+        span = len(rows)
+        offsets = np.arange(start + max(1, back // 2) - first)  # k₀ − first per candidate
+        live = np.arange(span)[None, :] >= offsets[:, None]  # (candidates, span)
+        T = self._impulse_matrix()[:span, :span]
+        inputs = (tau, -qd, -np.sign(qd))  # of φ, of the viscous and the Coulomb regressor
+        X = [(live * u) @ T.T for u in inputs]
+        S = np.empty((len(offsets), 3, 3))
+        for a in range(3):
+            for b in range(a, 3):
+                S[:, a, b] = S[:, b, a] = np.einsum("cl,cl->c", X[a], X[b])
+        g = np.stack([x @ e for x in X], axis=-1)
+        count = (span - offsets).astype(float)
+        ridge = np.zeros_like(S)
+        for i, scale in enumerate(FRICTION_PRIOR, start=1):
+            ridge[:, i, i] = 0.09 * count / scale**2
+        ridge += 1e-12 * np.eye(3)
+        try:
+            c = np.linalg.solve(S + ridge, g[..., None])[..., 0]
+        except np.linalg.LinAlgError:
+            c = np.zeros_like(g)
+        sse = -2.0 * np.einsum("ci,ci->c", c, g) + np.einsum("ci,cij,cj->c", c, S, c)
+        best = int(np.argmin(sse))  # the first of equal scores: the earliest onset
+        k0 = first + int(offsets[best])
+        fit = self._new_fit()
+        m = span - int(offsets[best])  # ticks from k₀ to now
+        response = self._impulse_states[:m][::-1].T  # chain state now per unit input at a tick
+        for chain, u in zip((fit._tau, fit._v, fit._c), inputs, strict=True):
+            if chain is not None:
+                chain.set_state(response @ u[span - m :])
+        fit.phi = float(X[0][best, -1])
+        fit.S[:] = S[best]
+        fit.g[:] = g[best]
+        fit.count = float(count[best])
+        self._fits[j] = fit
+        self._onset[j] = k0
         self._set(j, JointMode.PENDING)
 
     def _min_excitation(self, j: int) -> float:
