@@ -48,7 +48,7 @@ cat > check.py <<'PY'
 from pathlib import Path
 
 import ftc_opt
-from ftc_opt.methods import make_controller
+from ftc_opt.app.methods import make_controller
 from ftc_opt.robot import available_robots, load_robot
 from ftc_opt.simulation import FailureSchedule, hand_position, run_episode
 from ftc_opt.trajectories import CosineTravel

@@ -24,10 +24,11 @@ from typing import Any
 import numpy as np
 
 from ftc_opt import atomic
-from ftc_opt.experiments import SCENARIOS
+from ftc_opt.app.experiments import SCENARIOS
+from ftc_opt.app.methods import make_controller, symbolic_dynamics
+from ftc_opt.app.provenance import provenance
 from ftc_opt.indices import GfsIndex
-from ftc_opt.machine import machine_description, provenance
-from ftc_opt.methods import make_controller, symbolic_dynamics
+from ftc_opt.machine import machine_description
 from ftc_opt.mpc import GfsMPC, available_solvers
 from ftc_opt.robot import load_robot
 from ftc_opt.selection import JointSelection
@@ -42,7 +43,7 @@ SOURCE = "mpc_gfs"  # controller whose episode provides the states ("hqp_gfs" or
 
 def _mpc_controller(robot: Any) -> Any:
     """The mpc_gfs controller (gn-hpipm, RTI, every 10th tick, over the HQP)."""
-    from ftc_opt.methods import gains_for
+    from ftc_opt.app.methods import gains_for
     from ftc_opt.mpc import MpcController
 
     g = gains_for(robot)

@@ -12,7 +12,7 @@ LShLat 0.35, LShYaw 0.3, LElbj −1.5, LForearmPlate 0, LWrj1 −0.3, LWrj2 0) w
 from that posture and from ``--starts`` random ones, and reports whether the two 𝓕 values can be
 matched as well (they cannot within the limits on this model: its armature, which 𝓕 depends on,
 is an estimate). It writes ``results/comanplus_start.json``; the posture found (rounded to
-1e-4 rad) is ``TABLE1_START["comanplus_arm"]`` in ``ftc_opt/experiments.py``, the start of
+1e-4 rad) is ``TABLE1_START["comanplus_arm"]`` in ``ftc_opt/app/experiments.py``, the start of
 comanplus_arm's ``table1`` (its other experiments start at the natural posture, its ``home``).
 
     python experiments/comanplus_start.py [--out results/comanplus_start.json] [--starts 30]
@@ -28,8 +28,8 @@ import casadi as ca
 import numpy as np
 
 from ftc_opt import atomic
+from ftc_opt.app.provenance import provenance
 from ftc_opt.indices import GfsIndex
-from ftc_opt.machine import provenance
 from ftc_opt.robot import load_robot
 from ftc_opt.simulation import hand_position
 

@@ -39,9 +39,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ftc_opt import atomic
+from ftc_opt.app.methods import gains_for, symbolic_dynamics
+from ftc_opt.app.provenance import provenance
 from ftc_opt.indices import GfsIndex
-from ftc_opt.machine import machine_description, provenance
-from ftc_opt.methods import gains_for, symbolic_dynamics
+from ftc_opt.machine import machine_description
 from ftc_opt.mpc import MpcController
 from ftc_opt.posture import minimise_static_index
 from ftc_opt.robot import RobotModel, load_robot

@@ -42,14 +42,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ftc_opt import atomic
+from ftc_opt.app.campaign.episode import build_schedule, build_trajectory
+from ftc_opt.app.experiments import SCENARIOS, failed_joint_friction, give_preview
+from ftc_opt.app.methods import make_controller, symbolic_dynamics
+from ftc_opt.app.provenance import provenance
 from ftc_opt.campaign.distribution import PRESETS, Scenario, sample_scenario
-from ftc_opt.campaign.episode import build_schedule, build_trajectory
 from ftc_opt.campaign.plant import JointSensor, build_plant
 from ftc_opt.control import Controller
-from ftc_opt.experiments import SCENARIOS, failed_joint_friction, give_preview
 from ftc_opt.feasibility import LimitResult, physical_limit
-from ftc_opt.machine import machine_description, provenance
-from ftc_opt.methods import make_controller, symbolic_dynamics
+from ftc_opt.machine import machine_description
 from ftc_opt.robot import RobotModel, load_robot
 from ftc_opt.selection import JointSelection
 from ftc_opt.sim.runner import Sensor

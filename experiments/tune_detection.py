@@ -20,10 +20,11 @@ from typing import Any
 import numpy as np
 
 from ftc_opt import atomic
-from ftc_opt.campaign import episode as E
+from ftc_opt.app.campaign import episode as E
+from ftc_opt.app.provenance import provenance
 from ftc_opt.campaign.distribution import load_distribution, sample_scenarios
 from ftc_opt.detection import IsolationSettings, ObservedController
-from ftc_opt.machine import machine_description, provenance
+from ftc_opt.machine import machine_description
 
 _TRACE: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
 

@@ -4,7 +4,7 @@ For each robot and each candidate gain of ``osf_gfs`` (k_𝓕) and ``osf_fs`` (k
 (anticipated q4 and q6) and ``comparison``; a gain is admissible when both table1 episodes
 complete, and the chosen gain is the admissible one that lasts longest in ``comparison``
 (completing beats halting), ties broken by the lower failure-phase RMS error, then by the lower
-converged table1 𝓕. The chosen values are copied by hand into ``ftc_opt/methods.py::GAINS``.
+converged table1 𝓕. The chosen values are copied by hand into ``ftc_opt/app/methods.py::GAINS``.
 
     python experiments/tune_gains.py [--robots panda humanoid_arm]
 """
@@ -17,9 +17,9 @@ import json
 import tempfile
 from pathlib import Path
 
-from ftc_opt.experiments import SCENARIOS, run_failure_scenario, run_table1
+from ftc_opt.app.experiments import SCENARIOS, run_failure_scenario, run_table1
+from ftc_opt.app.methods import GAINS, METHODS, MethodGains
 from ftc_opt.machine import machine_description
-from ftc_opt.methods import GAINS, METHODS, MethodGains
 from ftc_opt.robot import load_robot
 
 GRID = {

@@ -17,10 +17,10 @@ import json
 import tempfile
 from pathlib import Path
 
-from ftc_opt.experiments import SCENARIOS, run_failure_scenario
+from ftc_opt.app.experiments import SCENARIOS, run_failure_scenario
+from ftc_opt.app.methods import GAINS, MethodGains
 from ftc_opt.hqp import HqpSettings
 from ftc_opt.machine import machine_description
-from ftc_opt.methods import GAINS, MethodGains
 from ftc_opt.robot import load_robot
 
 # (preview_time T_p [s], gfs_reduction α, gfs_levenberg μ, damping K_d [1/s], limit_margin [rad])

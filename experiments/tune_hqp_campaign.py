@@ -25,13 +25,14 @@ from typing import Any
 import numpy as np
 
 from ftc_opt import atomic
+from ftc_opt.app.campaign.episode import build_schedule, build_trajectory, campaign_robot
+from ftc_opt.app.methods import symbolic_dynamics
+from ftc_opt.app.provenance import provenance
 from ftc_opt.campaign.distribution import PRESETS, sample_scenario
-from ftc_opt.campaign.episode import build_schedule, build_trajectory, campaign_robot
 from ftc_opt.campaign.plant import JointSensor, build_plant
 from ftc_opt.hqp import HqpSettings, gfs_hqp
 from ftc_opt.indices import GfsIndex
-from ftc_opt.machine import machine_description, provenance
-from ftc_opt.methods import symbolic_dynamics
+from ftc_opt.machine import machine_description
 from ftc_opt.simulation import hand_position, run_episode
 
 CANDIDATES: dict[str, HqpSettings] = {

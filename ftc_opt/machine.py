@@ -1,9 +1,8 @@
-"""Name the machine and the code version that produced a result (for result files and benches).
+"""Name the machine that produced a result (for result files, logs and benches).
 
 Timings quoted in ``docs/`` are only comparable on the same machine, so every result file carries
-:func:`machine_description` (CPU model, core count, OS, Python and key package versions) and
-:func:`git_commit` (short hash of the repository, when the package runs from a git checkout);
-:func:`provenance` and :func:`git_describe` add whether the work tree had uncommitted changes.
+:func:`machine_description`: CPU model, core count, OS, Python and key package versions. The code
+version (commit, dirty work tree) is the application's to stamp (``ftc_opt.app.provenance``).
 """
 
 from __future__ import annotations
@@ -11,15 +10,10 @@ from __future__ import annotations
 import functools
 import os
 import platform
-import subprocess
 from importlib import metadata
-from pathlib import Path
 
 KEY_PACKAGES: tuple[str, ...] = ("numpy", "mujoco", "pin", "casadi", "proxsuite", "qpsolvers")
 """Distributions whose versions :func:`machine_description` reports (when installed)."""
-
-REPO_ROOT = Path(__file__).resolve().parent.parent
-"""Folder holding the ``ftc_opt`` package (the repository root for an editable install)."""
 
 
 def cpu_model() -> str:
@@ -65,66 +59,3 @@ def machine_description() -> str:
         if v is not None:
             parts.append(f"{dist} {v}")
     return ", ".join(parts)
-
-
-def _git(root: Path | None, *args: str) -> str | None:
-    """Stdout of ``git -C <root> <args>`` (stripped), or None when git is missing, fails, or
-    ``root`` is not a git work tree.
-
-    With ``root=None`` the folder is :data:`REPO_ROOT`, and only when it is the top of a
-    checkout (it holds ``.git``): an installed package's parent (``site-packages``) may sit
-    inside an unrelated repository, e.g. a virtual environment inside a checkout, whose commit
-    does not describe the installed code.
-    """
-    if root is None:
-        if not (REPO_ROOT / ".git").exists():
-            return None
-        root = REPO_ROOT
-    try:
-        out = subprocess.run(
-            ["git", "-C", str(root), *args],
-            capture_output=True,
-            text=True,
-            timeout=5,
-            check=False,
-        )
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return out.stdout.strip() if out.returncode == 0 else None
-
-
-@functools.cache
-def git_commit(root: Path | None = None) -> str | None:
-    """Short git hash of HEAD of the repository at ``root`` (default :data:`REPO_ROOT`).
-
-    None when git is missing or ``root`` is not inside a git work tree. Cached per process and
-    ``root``; :func:`provenance` asks git afresh.
-    """
-    return _git(root, "rev-parse", "--short", "HEAD") or None
-
-
-def provenance(root: Path | None = None) -> dict[str, str | bool | None]:
-    """The code version at ``root`` (default :data:`REPO_ROOT`) as
-    ``{"commit": <short hash>, "dirty": <bool>}``.
-
-    ``dirty`` is True when tracked files have uncommitted changes, staged or not
-    (``git status --porcelain --untracked-files=no`` is not empty); untracked files do not
-    count. Both are None outside a git checkout (or without git). Nothing is cached: the commit
-    and the work tree may change while a process runs, and the two values describe the same
-    moment.
-    """
-    commit = _git(root, "rev-parse", "--short", "HEAD") or None
-    if commit is None:
-        return {"commit": None, "dirty": None}
-    status = _git(root, "status", "--porcelain", "--untracked-files=no")
-    return {"commit": commit, "dirty": None if status is None else bool(status)}
-
-
-def git_describe(root: Path | None = None) -> str | None:
-    """The short hash of HEAD, suffixed ``-dirty`` when tracked files have uncommitted changes
-    (e.g. ``"4a6a599"`` or ``"4a6a599-dirty"``); None outside a git checkout."""
-    prov = provenance(root)
-    commit = prov["commit"]
-    if not isinstance(commit, str):
-        return None
-    return f"{commit}-dirty" if prov["dirty"] else commit

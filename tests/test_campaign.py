@@ -16,8 +16,16 @@ import numpy as np
 import pytest
 
 from ftc_opt import atomic
-from ftc_opt.campaign import engine as engine_mod
-from ftc_opt.campaign import episode as episode_mod
+from ftc_opt.app.campaign import engine as engine_mod
+from ftc_opt.app.campaign import episode as episode_mod
+from ftc_opt.app.campaign.engine import CampaignStore, run_campaign
+from ftc_opt.app.campaign.summary import (
+    digest,
+    summarise,
+    wilson,
+    write_detection_summary,
+    write_summary,
+)
 from ftc_opt.campaign.distribution import (
     PRESETS,
     CampaignError,
@@ -27,15 +35,7 @@ from ftc_opt.campaign.distribution import (
     sample_scenario,
     sample_scenarios,
 )
-from ftc_opt.campaign.engine import CampaignStore, run_campaign
 from ftc_opt.campaign.plant import JointSensor, build_plant
-from ftc_opt.campaign.summary import (
-    digest,
-    summarise,
-    wilson,
-    write_detection_summary,
-    write_summary,
-)
 from ftc_opt.errors import UnknownNameError
 from ftc_opt.robot import load_robot
 
@@ -249,7 +249,7 @@ def test_any_exception_in_the_loop_is_a_recorded_halt(panda) -> None:
 
 
 def test_degraded_actuator_delivers_its_fraction(panda) -> None:
-    from ftc_opt.methods import make_controller
+    from ftc_opt.app.methods import make_controller
     from ftc_opt.simulation import FailureSchedule, hand_position, run_episode
     from ftc_opt.trajectories import Regulation
 
@@ -343,8 +343,8 @@ def _digest_in_subprocess(out: Path, engine: str, hash_seed: str, workers: int =
         "import sys\n"
         "from pathlib import Path\n"
         "from ftc_opt.campaign.distribution import PRESETS\n"
-        "from ftc_opt.campaign.engine import CampaignStore, run_campaign\n"
-        "from ftc_opt.campaign.summary import digest\n"
+        "from ftc_opt.app.campaign.engine import CampaignStore, run_campaign\n"
+        "from ftc_opt.app.campaign.summary import digest\n"
         f"run_campaign(PRESETS['smoke'], Path({str(out)!r}), engine={engine!r}, "
         f"workers={workers}, progress=False, echo=lambda s: None)\n"
         f"print(digest(CampaignStore(Path({str(out)!r})).records()))\n"

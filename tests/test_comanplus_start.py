@@ -9,7 +9,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from ftc_opt.experiments import TABLE1_START
+from ftc_opt.app.experiments import TABLE1_START
 from ftc_opt.robot import load_robot
 
 RESULT = Path(__file__).parents[1] / "results" / "comanplus_start.json"

@@ -13,6 +13,7 @@ import pinocchio as pin
 import pytest
 from conftest import dynamics, gfs, robot
 
+from ftc_opt.app.methods import make_controller
 from ftc_opt.campaign.distribution import PlantSpec
 from ftc_opt.campaign.plant import build_plant
 from ftc_opt.detection import (
@@ -25,7 +26,6 @@ from ftc_opt.detection import (
 )
 from ftc_opt.errors import DetectionConfigError, SelectionError
 from ftc_opt.hqp import gfs_hqp
-from ftc_opt.methods import make_controller
 from ftc_opt.mpc import GfsMPC
 from ftc_opt.osf import OsfController
 from ftc_opt.selection import JointSelection
@@ -382,8 +382,8 @@ def test_experiment_runs_with_the_observer(tmp_path) -> None:  # type: ignore[no
     isolator's decisions, the first on the failing joint after its failure."""
     import dataclasses
 
+    from ftc_opt.app.experiments import SCENARIOS, detection_folder, run_failure_scenario
     from ftc_opt.errors import UnknownNameError
-    from ftc_opt.experiments import SCENARIOS, detection_folder, run_failure_scenario
 
     r = robot(ROBOT)
     sc = dataclasses.replace(SCENARIOS["fast_motion"], duration=1.0)

@@ -20,8 +20,8 @@ LOGGED = ("q", "qd", "tau_cmd", "tau_applied", "x", "xdd_star", "gfs", "failed")
 EPISODE = """
 import sys
 import numpy as np
-from ftc_opt.experiments import SCENARIOS
-from ftc_opt.methods import make_controller
+from ftc_opt.app.experiments import SCENARIOS
+from ftc_opt.app.methods import make_controller
 from ftc_opt.qp import PROXSUITE_BUILD
 from ftc_opt.robot import load_robot
 from ftc_opt.simulation import FailureSchedule, hand_position, run_episode

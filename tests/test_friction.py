@@ -246,13 +246,13 @@ def test_backdrive_friction_scales_the_catalogue_torque_by_the_joint_limit() -> 
 def test_campaign_presets_draw_failed_joint_friction_and_nothing_else_moves() -> None:
     import dataclasses
 
+    from ftc_opt.app.campaign.episode import build_schedule
     from ftc_opt.campaign.distribution import (
         BACKDRIVE_DAMPING,
         PRESETS,
         Scenario,
         sample_scenario,
     )
-    from ftc_opt.campaign.episode import build_schedule
 
     r = load_robot("panda")
     std = PRESETS["standard"]
@@ -290,11 +290,7 @@ def test_campaign_presets_draw_failed_joint_friction_and_nothing_else_moves() ->
 
 
 def test_experiment_results_name_the_plant_friction(tmp_path: Path) -> None:
-    from ftc_opt.experiments import (
-        failed_joint_friction,
-        friction_folder,
-        plant_friction,
-    )
+    from ftc_opt.app.experiments import failed_joint_friction, friction_folder, plant_friction
 
     r = load_robot("humanoid_arm")
     assert friction_folder(tmp_path, 0.0) == tmp_path

@@ -1,9 +1,10 @@
 """The library never imports the application layer.
 
-Application: the method registry, the paper's experiments, the report, figures, benchmarks, the
-CLI and the campaign runner (episode, engine, summary). Library: everything else, the campaign's
-scenario distribution and plant model included. The import graph is read from the source (every
-``import`` statement, those inside functions too), so a lazy import counts as well.
+Application: the ``ftc_opt.app`` package (method registry, the paper's experiments, campaign
+runner, report, figures, benchmarks, provenance, CLI) and ``ftc_opt.__main__``. Library:
+everything else, the campaign's scenario distribution and plant model included. The import graph
+is read from the source (every ``import`` statement, those inside functions too), so a lazy
+import counts as well.
 """
 
 from __future__ import annotations
@@ -14,17 +15,10 @@ from pathlib import Path
 import ftc_opt
 
 ROOT = Path(ftc_opt.__file__).resolve().parent
-APPLICATION = {
-    "ftc_opt.methods",
-    "ftc_opt.experiments",
-    "ftc_opt.report",
-    "ftc_opt.figures",
-    "ftc_opt.bench",
-    "ftc_opt.cli",
-    "ftc_opt.campaign.episode",
-    "ftc_opt.campaign.engine",
-    "ftc_opt.campaign.summary",
-}
+
+
+def _is_application(module: str) -> bool:
+    return module in ("ftc_opt.app", "ftc_opt.__main__") or module.startswith("ftc_opt.app.")
 
 
 def _module_name(path: Path) -> str:
@@ -64,7 +58,8 @@ def _graph() -> dict[str, set[str]]:
 def test_the_graph_is_read_from_the_source() -> None:
     g = _graph()
     assert "ftc_opt.hqp.solver" in g["ftc_opt.hqp"]
-    assert "ftc_opt.methods" in g["ftc_opt.campaign.episode"]  # the application does import it
+    assert "ftc_opt.app.methods" in g["ftc_opt.app.campaign.episode"]  # the application does
+    assert _is_application("ftc_opt.app.cli") and not _is_application("ftc_opt.apply")
     assert "ftc_opt.robot" in g["ftc_opt.campaign.distribution"]
 
 
@@ -72,7 +67,7 @@ def test_library_modules_never_reach_the_application() -> None:
     g = _graph()
     bad = {}
     for mod in g:
-        if mod in APPLICATION:
+        if _is_application(mod):
             continue
         seen, stack = set(), [mod]
         while stack:
@@ -81,7 +76,7 @@ def test_library_modules_never_reach_the_application() -> None:
                 if n not in seen:
                     seen.add(n)
                     stack.append(n)
-        reached = sorted(seen & APPLICATION)
+        reached = sorted(n for n in seen if _is_application(n))
         if reached:
             bad[mod] = reached
     assert not bad, bad

@@ -8,7 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from ftc_opt.machine import git_commit, git_describe, machine_description, provenance
+from ftc_opt.app.provenance import git_commit, git_describe, provenance
+from ftc_opt.machine import machine_description
 
 needs_git = pytest.mark.skipif(shutil.which("git") is None, reason="git is not installed")
 

@@ -8,7 +8,7 @@ import pinocchio as pin
 import pytest
 from conftest import fs, gfs, random_states, robot
 
-from ftc_opt.methods import gains_for
+from ftc_opt.app.methods import gains_for
 from ftc_opt.operational import OperationalSpace, UnderactuatedSpace
 from ftc_opt.osf import IndexGradient, NoSelfMotion, NullSpaceDamping, OsfController, SelfMotion
 from ftc_opt.selection import JointSelection

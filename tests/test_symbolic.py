@@ -47,7 +47,7 @@ def test_symbolic_dynamics_cache_follows_the_robot_object() -> None:
     gets its own, and the entry goes when the robot does."""
     import gc
 
-    from ftc_opt import methods
+    from ftc_opt.app import methods
     from ftc_opt.robot import load_robot
 
     r = robot("panda")

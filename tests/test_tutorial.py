@@ -2,7 +2,7 @@
 
 ``python`` blocks are executed in one shared namespace; ``bash`` blocks may hold only
 ``ftc-opt ...`` command lines (and ``#`` comments), each run in-process through
-:func:`ftc_opt.cli.main` and required to exit 0. Any other fenced block language fails the test,
+:func:`ftc_opt.app.cli.main` and required to exit 0. Any other fenced block language fails the test,
 so a block the page shows cannot silently escape it.
 """
 
@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ftc_opt.cli import main as cli_main
+from ftc_opt.app.cli import main as cli_main
 
 TUTORIAL = Path(__file__).resolve().parents[1] / "docs" / "tutorial.md"
 FENCE = re.compile(r"^```(\w*)[^\n]*\n(.*?)^```\s*$", re.S | re.M)

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from conftest import dynamics, robot
 
+from ftc_opt.app.cli import main
 from ftc_opt.atomic import OutputPathError
-from ftc_opt.cli import main
 from ftc_opt.control import Controller
 from ftc_opt.errors import ArgumentTypeError, ModelError, MpcConfigError, SimulationError
 from ftc_opt.indices import GfsIndex
@@ -159,7 +159,7 @@ def test_cli_bad_out_folder(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
         if os.access(ro, os.W_OK):  # root ignores permissions
             pytest.skip("running as root")
         with pytest.raises(OutputPathError, match="cannot be written"):
-            from ftc_opt.experiments import check_outputs
+            from ftc_opt.app.experiments import check_outputs
 
             check_outputs(["comparison"], ["panda"], ["osf"], ro)
     finally:
@@ -169,7 +169,7 @@ def test_cli_bad_out_folder(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
 def test_cli_run_refuses_to_overwrite_committed_results_from_a_dirty_tree(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    import ftc_opt.experiments as ex
+    import ftc_opt.app.experiments as ex
 
     def git(*args: str) -> None:
         subprocess.run(["git", *args], cwd=tmp_path, check=True, capture_output=True)
@@ -199,7 +199,7 @@ def test_cli_with_an_unknown_mujoco_gl(tmp_path: Path) -> None:
     env = {**os.environ, "MUJOCO_GL": "bogus"}
     for argv in (["--help"], ["docs", "--docs", str(tmp_path), "--out", str(tmp_path)]):
         proc = subprocess.run(
-            [sys.executable, "-m", "ftc_opt.cli", *argv],
+            [sys.executable, "-m", "ftc_opt.app.cli", *argv],
             env=env,
             capture_output=True,
             text=True,
@@ -208,7 +208,7 @@ def test_cli_with_an_unknown_mujoco_gl(tmp_path: Path) -> None:
         assert proc.returncode == 0, proc.stderr
         assert "Traceback" not in proc.stderr
     code = (
-        "import sys; from ftc_opt.cli import _import_mujoco_without_gl as f; f();"
+        "import sys; from ftc_opt.app.cli import _import_mujoco_without_gl as f; f();"
         "from ftc_opt.sim.render import _check_mujoco_gl as c; c()"
     )
     proc = subprocess.run(
@@ -219,7 +219,7 @@ def test_cli_with_an_unknown_mujoco_gl(tmp_path: Path) -> None:
 
 
 def test_cli_campaign_accepts_out_after_the_subcommand(tmp_path: Path) -> None:
-    from ftc_opt.cli import build_parser
+    from ftc_opt.app.cli import build_parser
 
     args = build_parser().parse_args(["campaign", "summary", "smoke", "--out", str(tmp_path)])
     assert args.out == str(tmp_path)

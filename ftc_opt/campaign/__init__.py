@@ -1,11 +1,11 @@
-"""Fault campaigns: episodes drawn from a scenario distribution, run in parallel, summarised.
+"""Fault campaigns, the library's part: what a campaign draws and the plant it runs on.
 
 * :mod:`.distribution`: the scenario record (:class:`Scenario`), the distribution it is drawn
   from (:class:`ScenarioDistribution`), presets and TOML files.
 * :mod:`.plant`: the plant the simulator runs (perturbed inertias, friction) and the sensor.
-* :mod:`.episode`: one (scenario, method) episode, never raising, as a JSON-ready record.
-* :mod:`.engine`: serial and Ray execution, one atomically written file per episode, resume.
-* :mod:`.summary`: survival statistics, tables and figures of a finished campaign.
+
+Running the episodes (serially or on Ray) and summarising them is the application's
+(:mod:`ftc_opt.app.campaign`).
 """
 
 from .distribution import (

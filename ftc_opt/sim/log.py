@@ -161,7 +161,7 @@ class EpisodeResult:
     def to_json(self, experiment: str, robot: str | RobotModel, method: str) -> dict[str, Any]:
         """The result-file dictionary, JSON-ready: ``experiment``, ``robot``, ``method``, the
         :meth:`metrics` and ``machine``. Provenance (``commit``, ``dirty``) is the writer's to
-        add (the experiment layer stamps :func:`ftc_opt.machine.provenance`)."""
+        add (the experiment layer stamps :func:`ftc_opt.app.provenance.provenance`)."""
         met = self.metrics()
         return {
             "experiment": experiment,

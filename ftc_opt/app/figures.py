@@ -1,6 +1,6 @@
 """Figures in the style of the paper's Fig. 4 and Fig. 6, methods overlaid, failure shaded.
 
-Drawn from the compressed logs that :mod:`ftc_opt.experiments` writes beside the JSON files.
+Drawn from the compressed logs that :mod:`ftc_opt.app.experiments` writes beside the JSON files.
 """
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from .atomic import atomic_open
-from .sim import EpisodeResult
+from ..atomic import atomic_open
+from ..sim import EpisodeResult
 
 COLORS = {
     "osf": "tab:gray",

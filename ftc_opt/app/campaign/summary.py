@@ -28,8 +28,8 @@ from typing import Any
 
 import numpy as np
 
-from .. import atomic
-from ..machine import provenance
+from ... import atomic
+from ..provenance import provenance
 from .engine import CampaignStore
 from .episode import TICK_BINS
 
@@ -372,7 +372,7 @@ def write_summary(campaign_dir: Path, with_figures: bool = True) -> dict[str, An
     store = CampaignStore(campaign_dir)
     records = store.records()
     if not records:
-        from .distribution import CampaignError
+        from ...campaign.distribution import CampaignError
 
         raise CampaignError(f"no episode results in {store.episodes}: run the campaign first")
     summary = summarise(records)

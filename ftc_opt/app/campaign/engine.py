@@ -29,10 +29,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from .. import atomic
-from ..machine import machine_description, provenance
+from ... import atomic
+from ...campaign.distribution import CampaignError, Scenario, ScenarioDistribution, sample_scenarios
+from ...machine import machine_description
 from ..methods import all_methods, make_controller
-from .distribution import CampaignError, Scenario, ScenarioDistribution, sample_scenarios
+from ..provenance import provenance
 from .episode import DETECTION_MODES, campaign_robot, run_campaign_episode
 
 Engine = Literal["serial", "ray"]

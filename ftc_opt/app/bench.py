@@ -17,11 +17,11 @@ from typing import Any
 
 import numpy as np
 
-from . import atomic
-from .indices import GfsIndex
-from .machine import machine_description
-from .robot import load_robot
-from .state import RobotState
+from .. import atomic
+from ..indices import GfsIndex
+from ..machine import machine_description
+from ..robot import load_robot
+from ..state import RobotState
 
 
 def time_calls(fun: Callable[[], object], n: int = 2000, warmup: int = 200) -> dict[str, float]:
@@ -97,10 +97,10 @@ def bench_hqp_tick(
 ) -> dict[str, Any]:
     """Whole HQP tick: RobotState.update + HierarchicalQP.compute (bounds, GFS residual and
     Jacobians, every level solved), per robot and QP backend, along a smooth path of states."""
-    from .hqp import HqpSettings, gfs_hqp
-    from .qp import available_backends
-    from .selection import JointSelection
-    from .trajectories import Regulation
+    from ..hqp import HqpSettings, gfs_hqp
+    from ..qp import available_backends
+    from ..selection import JointSelection
+    from ..trajectories import Regulation
 
     out: dict[str, Any] = {"machine": machine_description()}
     for name in robots:
@@ -161,16 +161,16 @@ def bench_detection(
     unexplained torques and the isolator declares and follows faults on most joints: the wrapped
     tick is its costly branch (an upper bound); ``isolator_update`` alone, at rest with zero
     residual, is its common, healthy branch."""
-    from .detection import (
+    from ..detection import (
         EncoderSensor,
         FaultIsolator,
         MomentumObserver,
         ObservedController,
         SensorModel,
     )
-    from .hqp import gfs_hqp
-    from .selection import JointSelection
-    from .trajectories import Regulation
+    from ..hqp import gfs_hqp
+    from ..selection import JointSelection
+    from ..trajectories import Regulation
 
     out: dict[str, Any] = {"machine": machine_description()}
     sensing = SensorModel()
@@ -237,7 +237,7 @@ def bench_solvers(
     import subprocess
     import sys
 
-    from .machine import REPO_ROOT
+    from .provenance import REPO_ROOT
     from .report import update_docs
 
     indices = bench_indices(n=n)
@@ -267,7 +267,7 @@ _STAMP = ("machine", "commit", "dirty")  # file-level keys, not benchmark entrie
 
 def write_json(data: dict[str, Any], path: Path) -> Path:
     """Stamp the code's provenance (``commit``, ``dirty``) and write ``data`` atomically."""
-    from .machine import provenance
+    from .provenance import provenance
 
     return atomic.write_json(path, {**data, **provenance()})
 

@@ -19,13 +19,13 @@ import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
-from .control import Controller, TaskGains
-from .errors import UnknownNameError
-from .hqp import HqpSettings, gfs_hqp
-from .indices import FsIndex, GfsIndex
-from .osf import IndexGradient, NoSelfMotion, NullSpaceDamping, OsfController
-from .robot import RobotModel
-from .symbolic import SymbolicDynamics
+from ..control import Controller, TaskGains
+from ..errors import UnknownNameError
+from ..hqp import HqpSettings, gfs_hqp
+from ..indices import FsIndex, GfsIndex
+from ..osf import IndexGradient, NoSelfMotion, NullSpaceDamping, OsfController
+from ..robot import RobotModel
+from ..symbolic import SymbolicDynamics
 
 
 @dataclass(frozen=True)
@@ -101,7 +101,7 @@ def _hqp_gfs(robot: RobotModel, anticipated: Sequence[str | int], g: MethodGains
 
 
 def _mpc_gfs(robot: RobotModel, anticipated: Sequence[str | int], g: MethodGains) -> Controller:
-    from .mpc import MpcController
+    from ..mpc import MpcController
 
     index = GfsIndex(robot, anticipated, dynamics=symbolic_dynamics(robot))
     return MpcController(

@@ -12,9 +12,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from . import atomic
+from .. import atomic
+from ..machine import machine_description
 from .experiments import SCENARIOS, run_experiment
-from .machine import machine_description
 
 
 def load_results(out_dir: Path, experiment: str, robot: str) -> dict[str, dict[str, Any]]:

@@ -26,15 +26,15 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import FtcError
+from ..errors import FtcError
 
 
 def _static_table(args: argparse.Namespace) -> int:
-    from . import atomic
-    from .indices import GfsIndex
-    from .machine import provenance
-    from .posture import minimise_static_index
-    from .robot import load_robot
+    from .. import atomic
+    from ..indices import GfsIndex
+    from ..posture import minimise_static_index
+    from ..robot import load_robot
+    from .provenance import provenance
 
     folder = atomic.check_output_dir(Path(args.out) / "static_table")
     out: dict[str, object] = {}
@@ -71,7 +71,7 @@ def _static_table(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from .errors import SimulationError, UnknownNameError
+    from ..errors import SimulationError, UnknownNameError
     from .experiments import (
         EXPERIMENTS,
         ROBOTS,
@@ -133,11 +133,11 @@ def _bench(args: argparse.Namespace) -> int:
 
 
 def _render(args: argparse.Namespace) -> int:
-    from .atomic import check_output_dir
-    from .errors import UnknownNameError
+    from ..atomic import check_output_dir
+    from ..errors import UnknownNameError
+    from ..robot import load_robot
+    from ..sim import EpisodeResult, render_episode
     from .experiments import SCENARIOS, MissingLogError, result_path, run_experiment
-    from .robot import load_robot
-    from .sim import EpisodeResult, render_episode
 
     if args.experiment not in SCENARIOS:  # table1 logs are per anticipated joint, not per method
         raise UnknownNameError("experiment to render", args.experiment, SCENARIOS)
@@ -169,7 +169,7 @@ def _docs(args: argparse.Namespace) -> int:
 
 
 def _campaign(args: argparse.Namespace) -> int:
-    from .campaign.distribution import load_distribution
+    from ..campaign.distribution import load_distribution
     from .campaign.engine import run_campaign
     from .campaign.summary import write_detection_summary, write_summary
     from .report import update_docs

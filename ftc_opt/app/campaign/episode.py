@@ -27,12 +27,12 @@ from typing import Any
 
 import numpy as np
 
-from ..detection import ENCODER_19_BIT, EncoderSensor, ObservedController, SensorModel
-from ..experiments import give_preview
-from ..indices import GfsIndex
-from ..methods import make_controller, symbolic_dynamics
-from ..robot import RobotModel, load_robot
-from ..simulation import (
+from ...campaign.distribution import MotionSpec, Scenario
+from ...campaign.plant import JointSensor, build_plant
+from ...detection import ENCODER_19_BIT, EncoderSensor, ObservedController, SensorModel
+from ...indices import GfsIndex
+from ...robot import RobotModel, load_robot
+from ...simulation import (
     EpisodeResult,
     FailureEvent,
     FailureSchedule,
@@ -40,9 +40,9 @@ from ..simulation import (
     hand_position,
     run_episode,
 )
-from ..trajectories import Circle, CosineTravel, QuinticSegments, Regulation, Trajectory
-from .distribution import MotionSpec, Scenario
-from .plant import JointSensor, build_plant
+from ...trajectories import Circle, CosineTravel, QuinticSegments, Regulation, Trajectory
+from ..experiments import give_preview
+from ..methods import make_controller, symbolic_dynamics
 
 _ROBOTS: dict[str, RobotModel] = {}
 
@@ -77,7 +77,7 @@ def build_trajectory(motion: MotionSpec, x0: np.ndarray) -> Trajectory:
 def build_schedule(robot: RobotModel, scenario: Scenario) -> FailureSchedule:
     """The scenario's failures as a schedule; a free-swinging failure with friction carries it
     (:class:`~ftc_opt.sim.friction.JointFriction`, applied to the plant while it is failed)."""
-    from ..sim.friction import JointFriction
+    from ...sim.friction import JointFriction
 
     return FailureSchedule(
         robot,

@@ -16,7 +16,7 @@ Each run writes ``results/<experiment>/<robot>/<method>.json`` and a compressed 
 ``machine``, ``plant_friction`` (the plant's joint damping and Coulomb friction, and the friction
 added to the failed joint while it is failed), then the provenance of the code that produced it:
 ``commit`` (short hash) and ``dirty`` (uncommitted changes to tracked files), from
-:func:`ftc_opt.machine.provenance`. Every file is written atomically (:mod:`ftc_opt.atomic`).
+:func:`ftc_opt.app.provenance.provenance`. Every file is written atomically (:mod:`ftc_opt.atomic`).
 
 The failed joint is frictionless by default (beyond the plant's joint damping), as a failure
 emulated through a joint-torque loop is. ``backdrive_level`` > 0 (or ``backdrive_damping``)
@@ -47,17 +47,17 @@ from typing import Any
 
 import numpy as np
 
-from . import atomic
-from .control import Controller
-from .detection import EncoderSensor, ObservedController, SensorModel
-from .errors import FtcError, UnknownNameError
-from .indices import GfsIndex
-from .machine import provenance
+from .. import atomic
+from ..control import Controller
+from ..detection import EncoderSensor, ObservedController, SensorModel
+from ..errors import FtcError, UnknownNameError
+from ..indices import GfsIndex
+from ..robot import RobotModel, load_robot
+from ..sim.friction import JointFriction, backdrive_friction
+from ..simulation import EpisodeResult, FailureSchedule, hand_position, run_episode
+from ..trajectories import CosineTravel, QuinticSegments, Regulation, Trajectory
 from .methods import EXTRA_METHODS, METHODS, make_controller, symbolic_dynamics
-from .robot import RobotModel, load_robot
-from .sim.friction import JointFriction, backdrive_friction
-from .simulation import EpisodeResult, FailureSchedule, hand_position, run_episode
-from .trajectories import CosineTravel, QuinticSegments, Regulation, Trajectory
+from .provenance import provenance
 
 ROBOTS = ("humanoid_arm", "panda")
 DEFAULT_ROBOT = "humanoid_arm"
