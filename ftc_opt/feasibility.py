@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 import time
+import weakref
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -136,7 +137,10 @@ def _positive(value: float, name: str, unit: str) -> float:
     return v
 
 
-_SOLVERS: dict[tuple[Any, ...], tuple[ca.Function, ca.Function]] = {}
+_SOLVERS: weakref.WeakKeyDictionary[
+    SymbolicDynamics, dict[tuple[Any, ...], tuple[ca.Function, ca.Function]]
+] = weakref.WeakKeyDictionary()
+"""Built solvers per symbolic model (dropped with it), then per problem size and options."""
 
 
 def _solver(
@@ -151,9 +155,10 @@ def _solver(
 ) -> tuple[ca.Function, ca.Function]:
     """The IPOPT solver of the problem with N = n steps (reference, damping and friction are
     parameters, the rest bounds), and the mapped node function; built once per process."""
-    key = (id(dyn), k, n, dt, accel_weight, max_iter, tol, jit)
-    if key in _SOLVERS:
-        return _SOLVERS[key]
+    key = (k, n, dt, accel_weight, max_iter, tol, jit)
+    built = _SOLVERS.setdefault(dyn, {})
+    if key in built:
+        return built[key]
     qs, vs, us = ca.SX.sym("q", k), ca.SX.sym("v", k), ca.SX.sym("u", k)
     ds, fs = ca.SX.sym("d", k), ca.SX.sym("f", k)
     terms = dyn.terms(qs, vs)
@@ -192,7 +197,7 @@ def _solver(
     if jit:
         opts.update({"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"]}})
     solver = ca.nlpsol("physical_limit", "ipopt", {"x": w, "p": P, "f": f, "g": g}, opts)
-    _SOLVERS[key] = (solver, nodes)
+    built[key] = (solver, nodes)
     return solver, nodes
 
 

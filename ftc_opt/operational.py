@@ -1,4 +1,4 @@
-"""Operational-space quantities, fully and under-actuated (equations.md [2]-[11]).
+"""Operational-space quantities, fully and under-actuated (the paper's equations 2-11).
 
 All functions take a :class:`~ftc_opt.state.RobotState` already updated for this tick and
 return NumPy arrays. With locked (braked) joints L the arm moves as the reduced arm of the other
@@ -43,7 +43,7 @@ class OperationalSpace:
 
 @dataclass(frozen=True)
 class UnderactuatedSpace:
-    """Quantities of equations.md [4]-[11] for an actuation selection S.
+    """Quantities of the paper's equations 4-11 for an actuation selection S.
 
     W = S A⁻¹ Sᵀ, S̄ᵀ = W⁻¹ S A⁻¹, P_a = Sᵀ S̄ᵀ, M_a = J̄ᵀ Sᵀ,
     M_a# = W⁻¹ M_aᵀ (M_a W⁻¹ M_aᵀ)⁻¹, N_aᵀ = I − M_a# M_a.
