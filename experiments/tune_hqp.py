@@ -3,8 +3,8 @@
 
 The defaults of :class:`ftc_opt.hqp.HqpSettings` were chosen from this sweep on
 ``humanoid_arm``: the setting that completes both scenarios and beats ``osf_gfs`` on
-``comparison`` by the comparison rule of docs/results.md (lower failure-phase RMS error and mean 𝓕). The same
-settings are used on every robot.
+``comparison`` by the comparison rule of docs/results.md (lower failure-phase RMS error and
+mean 𝓕). The same settings are used on every robot.
 
     python experiments/tune_hqp.py [--robot humanoid_arm]
 """
