@@ -21,6 +21,7 @@ from ftc_opt.mpc import (
     MpcConfigError,
     MpcController,
     MpcResult,
+    MpcStatus,
     available_solvers,
 )
 from ftc_opt.selection import JointSelection
@@ -77,6 +78,7 @@ def test_constraints_hold_at_the_solution(solver: str) -> None:
     m = mpc(solver)
     res = solved(solver)
     assert res.found, res.status
+    assert res.code is MpcStatus.SOLVED
     k = r.nq
     assert res.q.shape == (N + 1, k) and res.tau.shape == (N, k) and res.gfs.shape == (N + 1,)
     # torque limits and zero torque at the failed joint
@@ -183,6 +185,7 @@ def test_solver_failure_is_reported_not_raised() -> None:
     res = m.solve(r.home, np.zeros(r.nq), _reference(m), FAILED)
     assert not res.found
     assert isinstance(res.status, str) and res.status
+    assert res.code is MpcStatus.MAX_ITER, res.status
     assert res.q.shape == (N + 1, r.nq)
 
 
