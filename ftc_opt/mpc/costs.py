@@ -14,18 +14,15 @@ Three kinds of term:
 * ``"terminal"``: once, at the last node x_N.
 
 The terms of the project's problem (weights w of :class:`~ftc_opt.mpc.problem.MpcWeights`;
-c_k = 1 for k < N and c_N = ``terminal``):
+c_k = 1 for k < N and c_N = ``terminal``)::
 
-=====================  ========  ==============================================  =============
-name                   kind      residual, squared and summed                    unit of w
-=====================  ========  ==============================================  =============
-``gfs``                node      √w c_k Lᵀ ẍ_f(q_k, c_q q̇_k, ẍ*_k), W_𝓕 = L Lᵀ   1/(m/s²)²
-``tracking``           node      √w c_k (x(q_k) − x_d,k)                         1/m²
-``velocity``           node      √w D q̇_k (D diagonal, see :class:`VelocityCost`) 1/(rad/s)²
-``torque``             step      √w Γ_k                                          1/(N m)²
-``acceleration``       step      √w q̈_k                                          1/(rad/s²)²
-``static_terminal``    terminal  √w Lᵀ ẍ_f(q_N, 0, 0): the end posture at rest   1/(m/s²)²
-=====================  ========  ==============================================  =============
+    name              kind      residual (squared and summed)                   unit of w
+    gfs               node      √w c_k Lᵀ ẍ_f(q_k, c_q q̇_k, ẍ*_k), W_𝓕 = L Lᵀ   1/(m/s²)²
+    tracking          node      √w c_k (x(q_k) − x_d,k)                         1/m²
+    velocity          node      √w D q̇_k, D diagonal (:class:`VelocityCost`)     1/(rad/s)²
+    torque            step      √w Γ_k                                          1/(N m)²
+    acceleration      step      √w q̈_k                                          1/(rad/s²)²
+    static_terminal   terminal  √w Lᵀ ẍ_f(q_N, 0, 0): the end posture at rest   1/(m/s²)²
 
 so that ‖Lᵀ ẍ_f‖² = ẍ_fᵀ W_𝓕 ẍ_f = 𝓕 (the GFS of :class:`~ftc_opt.indices.GfsIndex`,
 (m/s²)²), with the task acceleration reference of the rest of the project at every node,
