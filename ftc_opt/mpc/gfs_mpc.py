@@ -169,6 +169,7 @@ class GfsMPC:
         self.nlp = self.transcription.nlp
         self.nx, self.nu, self.nw = self.layout.nx, self.layout.nu, self.layout.nw
         self.n_path, self.ng, self.np_ = self.transcription.n_path, self.nlp.ng, self.nlp.np_
+        self.f_fun, self.g_fun, self.readout = self.nlp.f, self.nlp.g, self.nlp.readout
         self._solver = build_solver(self.solver, self.nlp, self.settings, solver_options)
         self.warm_start = WarmStart(self.layout, self.dt)
         self.last_result: MpcResult | None = None
