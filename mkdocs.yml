@@ -29,7 +29,7 @@ theme:
         name: Light mode
 
 # results.md, timing.md and campaigns.md (owned by the experiments) embed figures and link files
-# of the repository (../results/*.png, ../ftc_opt/models/README.md) that are not part of the
+# of the repository (../results/*.png, ../ftc_opt/robots/README.md) that are not part of the
 # site; those links resolve on GitHub and in the checkout. mkdocs can only set link checks for
 # all pages at once, so they are reported at "info" level here, and .ci/docs.sh fails the build
 # on any such report about a page other than those three (this site's own pages stay checked).

@@ -30,7 +30,7 @@ echo "== build wheel"
 wheel=$(ls "$work"/dist/ftc_opt-*.whl)
 mkdir -p "$root/dist"
 cp "$wheel" "$root/dist/"
-echo "$(basename "$wheel"): $("$python" -m zipfile -l "$wheel" | grep -c 'ftc_opt/models/') model files"
+echo "$(basename "$wheel"): $("$python" -m zipfile -l "$wheel" | grep -c 'ftc_opt/robots/') model files"
 
 echo "== fresh venv, install the wheel and its dependencies"
 "$python" -m venv "$work/venv"
@@ -49,7 +49,7 @@ from pathlib import Path
 
 import ftc_opt
 from ftc_opt.app.methods import make_controller
-from ftc_opt.robot import available_robots, load_robot
+from ftc_opt.model.robot import available_robots, load_robot
 from ftc_opt.simulation import FailureSchedule, hand_position, run_episode
 from ftc_opt.trajectories import CosineTravel
 

@@ -30,7 +30,7 @@ import numpy as np
 from ftc_opt import atomic
 from ftc_opt.app.provenance import provenance
 from ftc_opt.indices import GfsIndex
-from ftc_opt.robot import load_robot
+from ftc_opt.model.robot import load_robot
 from ftc_opt.simulation import hand_position
 
 NATURAL = (-0.3, 0.35, 0.3, -1.5, 0.0, -0.3, 0.0)

@@ -43,11 +43,11 @@ from ftc_opt.app.methods import gains_for, symbolic_dynamics
 from ftc_opt.app.provenance import provenance
 from ftc_opt.indices import GfsIndex
 from ftc_opt.machine import machine_description
+from ftc_opt.model.robot import RobotModel, load_robot
+from ftc_opt.model.state import RobotState
 from ftc_opt.mpc import MpcController
 from ftc_opt.posture import minimise_static_index
-from ftc_opt.robot import RobotModel, load_robot
 from ftc_opt.simulation import hand_position, run_episode
-from ftc_opt.state import RobotState
 from ftc_opt.trajectories import Regulation
 
 Array = NDArray[np.float64]

@@ -48,14 +48,14 @@ from ftc_opt.app.methods import make_controller, symbolic_dynamics
 from ftc_opt.app.provenance import provenance
 from ftc_opt.campaign.distribution import PRESETS, Scenario, sample_scenario
 from ftc_opt.campaign.plant import JointSensor, build_plant
-from ftc_opt.control import Controller
+from ftc_opt.control.base import Controller
 from ftc_opt.feasibility import LimitResult, physical_limit
 from ftc_opt.machine import machine_description
-from ftc_opt.robot import RobotModel, load_robot
-from ftc_opt.selection import JointSelection
+from ftc_opt.model.robot import RobotModel, load_robot
+from ftc_opt.model.selection import JointSelection
+from ftc_opt.model.state import RobotState
 from ftc_opt.sim.runner import Sensor
 from ftc_opt.simulation import EpisodeResult, FailureSchedule, hand_position, run_episode
-from ftc_opt.state import RobotState
 from ftc_opt.trajectories import TaskReference, Trajectory
 
 Array = NDArray[np.float64]

@@ -20,7 +20,7 @@ from pathlib import Path
 from ftc_opt.app.experiments import SCENARIOS, run_failure_scenario, run_table1
 from ftc_opt.app.methods import GAINS, METHODS, MethodGains
 from ftc_opt.machine import machine_description
-from ftc_opt.robot import load_robot
+from ftc_opt.model.robot import load_robot
 
 GRID = {
     "osf_gfs": ("k_gfs", [0.01, 0.02, 0.05, 0.1, 0.2, 0.5]),

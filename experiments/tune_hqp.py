@@ -1,7 +1,7 @@
 """Settings sweep of ``hqp_gfs`` on ``fast_motion`` and ``comparison``
 (writes results/tuning/hqp_<robot>.json).
 
-The defaults of :class:`ftc_opt.hqp.HqpSettings` were chosen from this sweep on
+The defaults of :class:`ftc_opt.control.hqp.HqpSettings` were chosen from this sweep on
 ``humanoid_arm``: the setting that completes both scenarios and beats ``osf_gfs`` on
 ``comparison`` by the comparison rule of docs/results.md (lower failure-phase RMS error and
 mean 𝓕). The same settings are used on every robot.
@@ -19,9 +19,9 @@ from pathlib import Path
 
 from ftc_opt.app.experiments import SCENARIOS, run_failure_scenario
 from ftc_opt.app.methods import GAINS, MethodGains
-from ftc_opt.hqp import HqpSettings
+from ftc_opt.control.hqp import HqpSettings
 from ftc_opt.machine import machine_description
-from ftc_opt.robot import load_robot
+from ftc_opt.model.robot import load_robot
 
 # (preview_time T_p [s], gfs_reduction α, gfs_levenberg μ, damping K_d [1/s], limit_margin [rad])
 # (preview_time T_p [s], gfs_reduction α, gfs_levenberg μ, damping K_d [1/s],

@@ -1,9 +1,9 @@
 """Choose the `hqp_gfs` settings on the `tuning` campaign (its own seed), never on `standard`.
 
-Each candidate :class:`~ftc_opt.hqp.HqpSettings` runs the first ``--n`` scenarios of the `tuning`
-preset per robot (the same scenarios for every candidate); the rule: the candidate with the most
-survived episodes over both robots wins, ties broken by fewer `tracking_error` halts, then by the
-order below (simplest first). The winner becomes the default of ``HqpSettings`` and is judged on
+Each candidate :class:`~ftc_opt.control.hqp.HqpSettings` runs the first ``--n`` scenarios of the
+`tuning` preset per robot (the same scenarios for every candidate); the rule: the candidate with the
+most survived episodes over both robots wins, ties broken by fewer `tracking_error` halts, then by
+the order below (simplest first). The winner becomes the default of ``HqpSettings`` and is judged on
 `standard` (docs/campaigns.md, docs/hqp.md).
 
     python experiments/tune_hqp_campaign.py [--n 40] [--robot humanoid_arm panda]
@@ -30,7 +30,7 @@ from ftc_opt.app.methods import symbolic_dynamics
 from ftc_opt.app.provenance import provenance
 from ftc_opt.campaign.distribution import PRESETS, sample_scenario
 from ftc_opt.campaign.plant import JointSensor, build_plant
-from ftc_opt.hqp import HqpSettings, gfs_hqp
+from ftc_opt.control.hqp import HqpSettings, gfs_hqp
 from ftc_opt.indices import GfsIndex
 from ftc_opt.machine import machine_description
 from ftc_opt.simulation import hand_position, run_episode

@@ -17,9 +17,9 @@ import numpy as np
 
 from ftc_opt.indices import GfsIndex
 from ftc_opt.machine import machine_description
-from ftc_opt.robot import RobotModel, load_robot
-from ftc_opt.state import RobotState
-from ftc_opt.symbolic import SymbolicDynamics
+from ftc_opt.model.robot import RobotModel, load_robot
+from ftc_opt.model.state import RobotState
+from ftc_opt.model.symbolic import SymbolicDynamics
 
 
 def main() -> None:

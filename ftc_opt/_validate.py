@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import NonFiniteError, ShapeError
+from .errors import ModelError, NonFiniteError, ShapeError
 
 
 def as_vector(value: ArrayLike, size: int, name: str) -> NDArray[np.float64]:
@@ -26,3 +26,11 @@ def as_matrix(value: ArrayLike, shape: tuple[int, int], name: str) -> NDArray[np
     if not np.all(np.isfinite(arr)):
         raise NonFiniteError(f"{name} contains non-finite values")
     return arr
+
+
+def as_number(value: object, what: str) -> float:
+    """``value`` as a float; a :class:`~ftc_opt.errors.ModelError` naming ``what`` if it is not
+    a number (bools are not numbers here)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ModelError(f"{what} must be a number, got {value!r}")
+    return float(value)

@@ -1,8 +1,8 @@
 """The physical limit of a failure: is there any torque sequence that survives it?
 
 An offline optimal-control problem with full knowledge of the plant and of the failure schedule
-(CasADi + IPOPT on :class:`~ftc_opt.symbolic.SymbolicDynamics`). From the state (q₀, q̇₀) at the
-instant t₀ of a failure, over N steps of ``dt`` (nodes t_i = t₀ + i dt, i = 0 … N)::
+(CasADi + IPOPT on :class:`~ftc_opt.model.symbolic.SymbolicDynamics`). From the state (q₀, q̇₀)
+at the instant t₀ of a failure, over N steps of ``dt`` (nodes t_i = t₀ + i dt, i = 0 … N)::
 
     minimise   s + w_a Σ_i ‖q̈_i‖² dt / N
     subject to q_0 = q₀, q̇_0 = q̇₀
@@ -45,9 +45,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from ._validate import as_vector
 from .errors import FtcError
-from .robot import RobotModel
+from .model.robot import RobotModel
+from .model.symbolic import SymbolicDynamics
 from .sim.schedule import FailureSchedule
-from .symbolic import SymbolicDynamics
 
 __all__ = ["LimitError", "LimitResult", "NodeActuation", "node_actuation", "physical_limit"]
 

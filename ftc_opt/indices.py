@@ -6,7 +6,7 @@ Every index here is a weighted sum of squares of a residual vector r(q, q̇, ẍ
 
 evaluated two independent ways:
 
-* :meth:`QuadraticIndex.numeric`: NumPy on a :class:`~ftc_opt.state.RobotState` (Pinocchio),
+* :meth:`QuadraticIndex.numeric`: NumPy on a :class:`~ftc_opt.model.state.RobotState` (Pinocchio),
   following the paper's formulas literally (full-size matrices, S̄̌ᵀ and all);
 * :meth:`QuadraticIndex.evaluate` / :meth:`QuadraticIndex.value_and_gradient`: the CasADi
   expression with exact derivatives, compiled to C where a compiler exists, called through the
@@ -30,10 +30,10 @@ from numpy.typing import ArrayLike, NDArray
 from ._validate import as_matrix, as_vector
 from .compiled import FastFunction, Mode
 from .errors import ModelError, SelectionError, ShapeError
-from .robot import RobotModel
-from .selection import JointSelection
-from .state import RobotState
-from .symbolic import SymbolicDynamics
+from .model.robot import RobotModel
+from .model.selection import JointSelection
+from .model.state import RobotState
+from .model.symbolic import SymbolicDynamics
 
 
 def chol_solve(A: ca.SX, B: ca.SX) -> ca.SX:

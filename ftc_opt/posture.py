@@ -17,7 +17,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ._validate import as_vector
 from .indices import QuadraticIndex
-from .state import RobotState
+from .model.state import RobotState
 
 
 @dataclass(frozen=True)

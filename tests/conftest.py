@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from ftc_opt.indices import FsIndex, GfsIndex
-from ftc_opt.robot import RobotModel, load_robot
-from ftc_opt.symbolic import SymbolicDynamics
+from ftc_opt.model.robot import RobotModel, load_robot
+from ftc_opt.model.symbolic import SymbolicDynamics
 
 SHIPPED = ("panda", "humanoid_arm")
 

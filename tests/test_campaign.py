@@ -37,7 +37,7 @@ from ftc_opt.campaign.distribution import (
 )
 from ftc_opt.campaign.plant import JointSensor, build_plant
 from ftc_opt.errors import UnknownNameError
-from ftc_opt.robot import load_robot
+from ftc_opt.model.robot import load_robot
 
 TINY = ScenarioDistribution(
     name="tiny",
@@ -216,7 +216,7 @@ def test_a_controller_that_cannot_be_built_is_a_recorded_halt(panda, monkeypatch
 
 
 def test_any_exception_in_the_loop_is_a_recorded_halt(panda) -> None:
-    from ftc_opt.control import Controller
+    from ftc_opt.control.base import Controller
     from ftc_opt.simulation import hand_position, run_episode
     from ftc_opt.trajectories import Regulation
 

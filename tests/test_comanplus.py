@@ -3,7 +3,7 @@
 Source numbers: ADVRHumanoids/iit-cogimon-ros-pkg, cogimon_urdf/urdf/parts/arms_macro.urdf.xacro
 (macro ``left_arm``, master ad3653ce5fb2959f3098fa17144a848ca95d11bb) and, for the ball hand,
 cogimon_urdf/urdf/parts/ball_endeff.urdf.xacro (branch ball_hands, 1a71870bc1d4). See
-ftc_opt/models/README.md.
+ftc_opt/robots/README.md.
 """
 
 from __future__ import annotations
@@ -14,9 +14,9 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-from ftc_opt.robot import RobotModel, available_robots, load_robot
-from ftc_opt.state import RobotState
-from ftc_opt.symbolic import SymbolicDynamics
+from ftc_opt.model.robot import RobotModel, available_robots, load_robot
+from ftc_opt.model.state import RobotState
+from ftc_opt.model.symbolic import SymbolicDynamics
 
 JOINTS = ("LShSag", "LShLat", "LShYaw", "LElbj", "LForearmPlate", "LWrj1", "LWrj2")
 # <limit lower upper effort velocity> and <dynamics damping> of the source's left-arm joints

@@ -10,7 +10,7 @@ import pinocchio as pin
 import pytest
 
 from ftc_opt.app.experiments import TABLE1_START
-from ftc_opt.robot import load_robot
+from ftc_opt.model.robot import load_robot
 
 RESULT = Path(__file__).parents[1] / "results" / "comanplus_start.json"
 

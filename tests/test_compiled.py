@@ -158,8 +158,8 @@ def test_cached_library_is_reused_without_rebuilding(tmp_path: Path) -> None:
 NAMES = """
 import numpy as np
 from ftc_opt.compiled import library_path
-from ftc_opt.hqp.limits import _bounds_function
-from ftc_opt.robot import load_robot
+from ftc_opt.control.hqp.limits import _bounds_function
+from ftc_opt.model.robot import load_robot
 robot = load_robot("panda")
 fun = _bounds_function(robot, np.full(robot.nq, 20.0), 0.002, (0.02, 0.25))
 print(fun.name(), library_path(fun).name)

@@ -16,6 +16,8 @@ from conftest import dynamics, gfs, robot
 from ftc_opt.app.methods import make_controller
 from ftc_opt.campaign.distribution import PlantSpec
 from ftc_opt.campaign.plant import build_plant
+from ftc_opt.control.hqp import gfs_hqp
+from ftc_opt.control.osf import OsfController
 from ftc_opt.detection import (
     EncoderSensor,
     IsolationSettings,
@@ -25,12 +27,10 @@ from ftc_opt.detection import (
     SensorModel,
 )
 from ftc_opt.errors import DetectionConfigError, SelectionError
-from ftc_opt.hqp import gfs_hqp
+from ftc_opt.model.selection import JointSelection
+from ftc_opt.model.state import RobotState
 from ftc_opt.mpc import GfsMPC
-from ftc_opt.osf import OsfController
-from ftc_opt.selection import JointSelection
 from ftc_opt.simulation import FailureEvent, FailureSchedule, hand_position, run_episode
-from ftc_opt.state import RobotState
 from ftc_opt.trajectories import Circle, Regulation, TaskReference
 
 ROBOT = "humanoid_arm"

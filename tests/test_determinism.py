@@ -23,7 +23,7 @@ import numpy as np
 from ftc_opt.app.experiments import SCENARIOS
 from ftc_opt.app.methods import make_controller
 from ftc_opt.qp import PROXSUITE_BUILD
-from ftc_opt.robot import load_robot
+from ftc_opt.model.robot import load_robot
 from ftc_opt.simulation import FailureSchedule, hand_position, run_episode
 
 out, names = sys.argv[1], sys.argv[2:]

@@ -23,9 +23,9 @@ from ftc_opt.errors import (
     UnknownRobotError,
 )
 from ftc_opt.indices import FsIndex, GfsIndex
-from ftc_opt.robot import RobotModel, load_robot
-from ftc_opt.selection import JointSelection, as_selection
-from ftc_opt.state import RobotState
+from ftc_opt.model.robot import RobotModel, load_robot
+from ftc_opt.model.selection import JointSelection, as_selection
+from ftc_opt.model.state import RobotState
 
 
 def test_state_rejects_bad_shapes_and_non_finite() -> None:

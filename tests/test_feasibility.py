@@ -9,13 +9,13 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from ftc_opt.control import Controller
+from ftc_opt.control.base import Controller
 from ftc_opt.feasibility import COULOMB_SMOOTHING, LimitError, node_actuation, physical_limit
-from ftc_opt.robot import RobotModel
-from ftc_opt.selection import JointSelection
+from ftc_opt.model.robot import RobotModel
+from ftc_opt.model.selection import JointSelection
+from ftc_opt.model.state import RobotState
 from ftc_opt.sim.friction import JointFriction
 from ftc_opt.simulation import FailureEvent, FailureSchedule, hand_position, run_episode
-from ftc_opt.state import RobotState
 from ftc_opt.trajectories import Regulation, TaskReference
 
 ARM = Path(__file__).parent / "data" / "arm3.xml"

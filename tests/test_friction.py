@@ -15,10 +15,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from ftc_opt.control import Controller
+from ftc_opt.control.base import Controller
 from ftc_opt.errors import SimulationError, UnknownJointError
-from ftc_opt.robot import RobotModel, load_robot
-from ftc_opt.selection import JointSelection
+from ftc_opt.model.robot import RobotModel, load_robot
+from ftc_opt.model.selection import JointSelection
+from ftc_opt.model.state import RobotState
 from ftc_opt.sim.friction import (
     BACKDRIVE_TORQUE_FRACTION,
     FrictionSwitch,
@@ -32,7 +33,6 @@ from ftc_opt.simulation import (
     hand_position,
     run_episode,
 )
-from ftc_opt.state import RobotState
 from ftc_opt.trajectories import Regulation, TaskReference
 
 ARM = Path(__file__).parent / "data" / "arm3.xml"

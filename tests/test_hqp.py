@@ -21,8 +21,7 @@ import pinocchio as pin
 import pytest
 from conftest import SHIPPED, dynamics, gfs, random_states, robot
 
-from ftc_opt.errors import ShapeError
-from ftc_opt.hqp import (
+from ftc_opt.control.hqp import (
     HandTask,
     HierarchicalQP,
     HqpSettings,
@@ -36,11 +35,12 @@ from ftc_opt.hqp import (
     gfs_hqp,
     joint_limit_acceleration_bounds,
 )
+from ftc_opt.errors import ShapeError
 from ftc_opt.indices import GfsIndex
+from ftc_opt.model.selection import JointSelection
+from ftc_opt.model.state import RobotState
 from ftc_opt.qp import ProxsuiteBackend, available_backends
-from ftc_opt.selection import JointSelection
 from ftc_opt.simulation import hand_position, run_episode
-from ftc_opt.state import RobotState
 from ftc_opt.trajectories import Regulation
 
 K = 7
@@ -788,7 +788,7 @@ def test_every_solve_is_bounded_in_iterations(shipped: str) -> None:
 
 
 def test_failed_joint_task_holds_where_the_joint_failed_within_its_preview_bounds() -> None:
-    from ftc_opt.hqp import FailedJointTask
+    from ftc_opt.control.hqp import FailedJointTask
 
     r = robot("humanoid_arm")
     T, v, a = 0.2, 2.5, 5.0

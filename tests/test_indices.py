@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from conftest import fs, gfs, random_states, robot
 
+from ftc_opt.control.operational import OperationalSpace, UnderactuatedSpace
 from ftc_opt.indices import GfsIndex
-from ftc_opt.operational import OperationalSpace, UnderactuatedSpace
+from ftc_opt.model.selection import JointSelection
+from ftc_opt.model.state import RobotState
 from ftc_opt.posture import minimise_static_index
-from ftc_opt.selection import JointSelection
-from ftc_opt.state import RobotState
 
 SELECTIONS = [(1,), (3,), (5,), (1, 3)]
 

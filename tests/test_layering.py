@@ -57,10 +57,10 @@ def _graph() -> dict[str, set[str]]:
 
 def test_the_graph_is_read_from_the_source() -> None:
     g = _graph()
-    assert "ftc_opt.hqp.solver" in g["ftc_opt.hqp"]
+    assert "ftc_opt.control.hqp.solver" in g["ftc_opt.control.hqp"]
     assert "ftc_opt.app.methods" in g["ftc_opt.app.campaign.episode"]  # the application does
     assert _is_application("ftc_opt.app.cli") and not _is_application("ftc_opt.apply")
-    assert "ftc_opt.robot" in g["ftc_opt.campaign.distribution"]
+    assert "ftc_opt.model.robot" in g["ftc_opt.campaign.distribution"]
 
 
 def test_library_modules_never_reach_the_application() -> None:

@@ -9,9 +9,9 @@ import numpy as np
 import pinocchio as pin
 
 from ftc_opt.indices import GfsIndex
-from ftc_opt.robot import RobotModel
-from ftc_opt.state import RobotState
-from ftc_opt.symbolic import SymbolicDynamics
+from ftc_opt.model.robot import RobotModel
+from ftc_opt.model.state import RobotState
+from ftc_opt.model.symbolic import SymbolicDynamics
 
 ARM = Path(__file__).parent / "data" / "arm3.xml"
 

@@ -9,11 +9,17 @@ import pytest
 from conftest import fs, gfs, random_states, robot
 
 from ftc_opt.app.methods import gains_for
-from ftc_opt.operational import OperationalSpace, UnderactuatedSpace
-from ftc_opt.osf import IndexGradient, NoSelfMotion, NullSpaceDamping, OsfController, SelfMotion
-from ftc_opt.selection import JointSelection
+from ftc_opt.control.operational import OperationalSpace, UnderactuatedSpace
+from ftc_opt.control.osf import (
+    IndexGradient,
+    NoSelfMotion,
+    NullSpaceDamping,
+    OsfController,
+    SelfMotion,
+)
+from ftc_opt.model.selection import JointSelection
+from ftc_opt.model.state import RobotState
 from ftc_opt.simulation import hand_position, run_episode
-from ftc_opt.state import RobotState
 from ftc_opt.trajectories import CosineTravel, TaskReference
 
 K = 7

@@ -18,7 +18,7 @@ from ftc_opt.errors import (
     UnknownJointError,
     UnknownRobotError,
 )
-from ftc_opt.robot import MODELS_DIR, RobotModel, available_robots, load_robot
+from ftc_opt.model.robot import ROBOTS_DIR, RobotModel, available_robots, load_robot
 
 
 def test_shipped_robots_listed() -> None:
@@ -26,14 +26,14 @@ def test_shipped_robots_listed() -> None:
 
 
 def test_models_are_package_data() -> None:
-    """Every file of ``ftc_opt/models`` (and ``py.typed``) is declared as package data, so a
+    """Every file of ``ftc_opt/robots`` (and ``py.typed``) is declared as package data, so a
     wheel carries it; the models folder lives inside the package."""
     pkg = Path(__file__).resolve().parent.parent / "ftc_opt"
-    assert pkg / "models" == MODELS_DIR
+    assert pkg / "robots" == ROBOTS_DIR
     pyproject = pkg.parent / "pyproject.toml"
     patterns = tomllib.loads(pyproject.read_text())["tool"]["setuptools"]["package-data"]["ftc_opt"]
     declared = {p for pattern in patterns for p in pkg.glob(pattern)}
-    shipped = {p for p in MODELS_DIR.rglob("*") if p.is_file() and "__pycache__" not in p.parts}
+    shipped = {p for p in ROBOTS_DIR.rglob("*") if p.is_file() and "__pycache__" not in p.parts}
     shipped.add(pkg / "py.typed")
     assert shipped <= declared, sorted(str(p) for p in shipped - declared)
 

@@ -11,7 +11,7 @@ import pinocchio as pin
 import pytest
 from conftest import gfs, robot
 
-from ftc_opt.control import Controller
+from ftc_opt.control.base import Controller
 from ftc_opt.errors import (
     FtcError,
     ModelError,
@@ -22,8 +22,9 @@ from ftc_opt.errors import (
     UnknownJointError,
     UnknownNameError,
 )
-from ftc_opt.robot import RobotModel
-from ftc_opt.selection import JointSelection
+from ftc_opt.model.robot import RobotModel
+from ftc_opt.model.selection import JointSelection
+from ftc_opt.model.state import RobotState
 from ftc_opt.simulation import (
     EpisodeResult,
     FailureEvent,
@@ -32,7 +33,6 @@ from ftc_opt.simulation import (
     render_episode,
     run_episode,
 )
-from ftc_opt.state import RobotState
 from ftc_opt.trajectories import Regulation, TaskReference
 
 TC = 1.0 / 500.0  # control period (s)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from conftest import dynamics, random_states, robot
 
-from ftc_opt.state import RobotState
+from ftc_opt.model.state import RobotState
 
 
 def test_symbolic_terms_equal_pinocchio(any_robot: str) -> None:
@@ -48,7 +48,7 @@ def test_symbolic_dynamics_cache_follows_the_robot_object() -> None:
     import gc
 
     from ftc_opt.app import methods
-    from ftc_opt.robot import load_robot
+    from ftc_opt.model.robot import load_robot
 
     r = robot("panda")
     assert methods.symbolic_dynamics(r) is methods.symbolic_dynamics(r)

@@ -14,14 +14,14 @@ from conftest import dynamics, robot
 
 from ftc_opt.app.cli import main
 from ftc_opt.atomic import OutputPathError
-from ftc_opt.control import Controller
+from ftc_opt.control.base import Controller
+from ftc_opt.control.osf import IndexGradient, OsfController
 from ftc_opt.errors import ArgumentTypeError, ModelError, MpcConfigError, SimulationError
 from ftc_opt.indices import GfsIndex
-from ftc_opt.osf import IndexGradient, OsfController
-from ftc_opt.robot import RobotModel
-from ftc_opt.selection import JointSelection
+from ftc_opt.model.robot import RobotModel
+from ftc_opt.model.selection import JointSelection
+from ftc_opt.model.state import RobotState
 from ftc_opt.simulation import FailureEvent, FailureSchedule, hand_position, run_episode
-from ftc_opt.state import RobotState
 from ftc_opt.trajectories import Regulation, TaskReference
 
 ARM2 = Path(__file__).parent / "data" / "arm2.urdf"
@@ -207,8 +207,8 @@ def test_cli_with_an_unknown_mujoco_gl(tmp_path: Path) -> None:
         )
         assert proc.returncode == 0, proc.stderr
         assert "Traceback" not in proc.stderr
-    code = (
-        "import sys; from ftc_opt.app.cli import _import_mujoco_without_gl as f; f();"
+    code = (  # the library imports with a bad MUJOCO_GL; only rendering reports it
+        "import ftc_opt; import os; assert os.environ['MUJOCO_GL'] == 'bogus';"
         "from ftc_opt.sim.render import _check_mujoco_gl as c; c()"
     )
     proc = subprocess.run(

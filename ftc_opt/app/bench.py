@@ -20,8 +20,8 @@ import numpy as np
 from .. import atomic
 from ..indices import GfsIndex
 from ..machine import machine_description
-from ..robot import load_robot
-from ..state import RobotState
+from ..model.robot import load_robot
+from ..model.state import RobotState
 
 
 def time_calls(fun: Callable[[], object], n: int = 2000, warmup: int = 200) -> dict[str, float]:
@@ -97,9 +97,9 @@ def bench_hqp_tick(
 ) -> dict[str, Any]:
     """Whole HQP tick: RobotState.update + HierarchicalQP.compute (bounds, GFS residual and
     Jacobians, every level solved), per robot and QP backend, along a smooth path of states."""
-    from ..hqp import HqpSettings, gfs_hqp
+    from ..control.hqp import HqpSettings, gfs_hqp
+    from ..model.selection import JointSelection
     from ..qp import available_backends
-    from ..selection import JointSelection
     from ..trajectories import Regulation
 
     out: dict[str, Any] = {"machine": machine_description()}
@@ -161,6 +161,7 @@ def bench_detection(
     unexplained torques and the isolator declares and follows faults on most joints: the wrapped
     tick is its costly branch (an upper bound); ``isolator_update`` alone, at rest with zero
     residual, is its common, healthy branch."""
+    from ..control.hqp import gfs_hqp
     from ..detection import (
         EncoderSensor,
         FaultIsolator,
@@ -168,8 +169,7 @@ def bench_detection(
         ObservedController,
         SensorModel,
     )
-    from ..hqp import gfs_hqp
-    from ..selection import JointSelection
+    from ..model.selection import JointSelection
     from ..trajectories import Regulation
 
     out: dict[str, Any] = {"machine": machine_description()}

@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
-import os
 import sys
 from pathlib import Path
 
@@ -32,8 +31,8 @@ from ..errors import FtcError
 def _static_table(args: argparse.Namespace) -> int:
     from .. import atomic
     from ..indices import GfsIndex
+    from ..model.robot import load_robot
     from ..posture import minimise_static_index
-    from ..robot import load_robot
     from .provenance import provenance
 
     folder = atomic.check_output_dir(Path(args.out) / "static_table")
@@ -135,7 +134,7 @@ def _bench(args: argparse.Namespace) -> int:
 def _render(args: argparse.Namespace) -> int:
     from ..atomic import check_output_dir
     from ..errors import UnknownNameError
-    from ..robot import load_robot
+    from ..model.robot import load_robot
     from ..sim import EpisodeResult, render_episode
     from .experiments import SCENARIOS, MissingLogError, result_path, run_experiment
 
@@ -312,34 +311,9 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-_MUJOCO_GL_ACCEPTED = frozenset(
-    {"", "disable", "disabled", "off", "false", "0", "enable", "enabled", "on", "true", "1"}
-    | {"glfw", "glx", "egl", "osmesa"}
-)
-"""``MUJOCO_GL`` values with which ``import mujoco`` succeeds on Linux."""
-
-
-def _import_mujoco_without_gl() -> None:
-    """Import MuJoCo so that an unknown ``MUJOCO_GL`` cannot break commands that never render.
-
-    ``import mujoco`` selects its OpenGL backend from ``MUJOCO_GL`` and raises on a value it
-    does not know. If the value is such, MuJoCo is imported with the backend disabled and the
-    variable is restored; ``render`` then reports the bad value as a RenderError.
-    """
-    value = os.environ.get("MUJOCO_GL")
-    if value is None or value.strip().lower() in _MUJOCO_GL_ACCEPTED or "mujoco" in sys.modules:
-        return
-    os.environ["MUJOCO_GL"] = "disable"
-    try:
-        import mujoco  # noqa: F401
-    finally:
-        os.environ["MUJOCO_GL"] = value
-
-
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     np.set_printoptions(precision=4, suppress=True)
-    _import_mujoco_without_gl()
     try:
         return int(args.func(args))
     except FtcError as exc:

@@ -48,11 +48,11 @@ from typing import Any
 import numpy as np
 
 from .. import atomic
-from ..control import Controller
+from ..control.base import Controller
 from ..detection import EncoderSensor, ObservedController, SensorModel
 from ..errors import FtcError, UnknownNameError
 from ..indices import GfsIndex
-from ..robot import RobotModel, load_robot
+from ..model.robot import RobotModel, load_robot
 from ..sim.friction import JointFriction, backdrive_friction
 from ..simulation import EpisodeResult, FailureSchedule, hand_position, run_episode
 from ..trajectories import CosineTravel, QuinticSegments, Regulation, Trajectory

@@ -8,7 +8,7 @@
 ``osf_fs``      [16]/[17], FS gradient descent Γ_f = −k_f ∂f_g/∂q − d q̇
 ``osf_gfs``     [16]/[17], GFS gradient descent Γ_f = −k_𝓕 ∂𝓕/∂q − d q̇, exact gradient (compiled)
 ``osf_gfs_fd``  as ``osf_gfs`` with the paper's forward-difference gradient (Pinocchio, k + 1 evals)
-``hqp_gfs``     :func:`~ftc_opt.hqp.gfs_hqp`: HierarchicalQP, hand > GFS Gauss-Newton > damping
+``hqp_gfs``     :func:`~ftc_opt.control.hqp.gfs_hqp`: hand > GFS Gauss-Newton > damping
 ``mpc_gfs``     :class:`~ftc_opt.mpc.MpcController`: GfsMPC at 50 Hz over the 500 Hz HQP
 ============== ===============================================================================
 """
@@ -19,13 +19,13 @@ import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
-from ..control import Controller, TaskGains
+from ..control.base import Controller, TaskGains
+from ..control.hqp import HqpSettings, gfs_hqp
+from ..control.osf import IndexGradient, NoSelfMotion, NullSpaceDamping, OsfController
 from ..errors import UnknownNameError
-from ..hqp import HqpSettings, gfs_hqp
 from ..indices import FsIndex, GfsIndex
-from ..osf import IndexGradient, NoSelfMotion, NullSpaceDamping, OsfController
-from ..robot import RobotModel
-from ..symbolic import SymbolicDynamics
+from ..model.robot import RobotModel
+from ..model.symbolic import SymbolicDynamics
 
 
 @dataclass(frozen=True)

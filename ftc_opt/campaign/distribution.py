@@ -61,7 +61,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import FtcError, UnknownNameError
-from ..robot import RobotModel
+from ..model.robot import RobotModel
 from ..sim.friction import backdrive_friction
 
 FAILURE_MODES = ("free", "locked", "degraded")
@@ -614,7 +614,7 @@ def sample_scenarios(
     dist: ScenarioDistribution, robots: Mapping[str, RobotModel] | None = None
 ) -> list[Scenario]:
     """Every scenario of ``dist``: robots in the given order, indices 0..n−1 for each."""
-    from ..robot import load_robot
+    from ..model.robot import load_robot
 
     out = []
     for name in dist.robots:

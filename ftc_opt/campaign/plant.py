@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..detection.sensing import noisy_quantised
-from ..robot import RobotModel
+from ..model.robot import RobotModel
 from .distribution import CampaignError, PlantSpec, SensorSpec
 
 

@@ -1,6 +1,6 @@
 """A controller that finds out by itself which joints have failed.
 
-:class:`ObservedController` wraps any :class:`~ftc_opt.control.Controller`: every tick it runs
+:class:`ObservedController` wraps any :class:`~ftc_opt.control.base.Controller`: every tick it runs
 the momentum observer (:class:`~.observer.MomentumObserver`) on the measured state and the
 command of the previous tick, lets the :class:`~.isolation.FaultIsolator` decide the actuation,
 and calls the wrapped controller with that estimate instead of the oracle's ``actuation`` (which
@@ -18,9 +18,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..control import Controller
-from ..selection import JointSelection
-from ..state import RobotState
+from ..control.base import Controller
+from ..model.selection import JointSelection
+from ..model.state import RobotState
 from ..trajectories import TaskReference
 from .isolation import FaultIsolator, IsolationSettings
 from .observer import MomentumObserver

@@ -2,7 +2,7 @@
 
 Per joint j the isolator reads the observer's residual r_j (≈ the unexplained torque τ_f,j low-
 passed at K_O) and decides a :class:`JointMode`. The decisions become the ``actuation`` the
-controllers take (:class:`~ftc_opt.selection.JointSelection` with ``locked`` and ``scale``).
+controllers take (:class:`~ftc_opt.model.selection.JointSelection` with ``locked`` and ``scale``).
 
 Detection. The residual is first low-passed once more, r̄ = r through a first-order filter of
 time constant ``residual_time`` (sensor noise enters r unfiltered, as K_O A q̇̃, and this takes
@@ -56,8 +56,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import DetectionConfigError
-from ..robot import RobotModel
-from ..selection import JointSelection
+from ..model.robot import RobotModel
+from ..model.selection import JointSelection
 
 Array = NDArray[np.float64]
 

@@ -39,7 +39,7 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from ..errors import DetectionConfigError
-from ..robot import RobotModel
+from ..model.robot import RobotModel
 
 Array = NDArray[np.float64]
 

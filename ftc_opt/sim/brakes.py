@@ -11,7 +11,7 @@ welded.
 ``lock_method="equality"`` (:class:`_EqualityBrake`) uses MuJoCo joint equality constraints
 instead (activated through ``MjData.eq_active``, target set to the position at engagement); it
 needs the MjModel to carry one inactive one-joint equality per arm joint, which
-:class:`~ftc_opt.robot.RobotModel` does not add today, and MuJoCo enforces it softly
+:class:`~ftc_opt.model.robot.RobotModel` does not add today, and MuJoCo enforces it softly
 (``solref``).
 
 Both have the same interface: ``set_locked(joints)`` when the locked set changes (after
@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import ModelError, UnknownNameError
-from ..robot import RobotModel
+from ..model.robot import RobotModel
 
 __all__ = ["LOCK_METHODS", "Brake", "LockMethod", "make_brake"]
 

@@ -13,7 +13,7 @@ their nominal model, which has neither.
 Coulomb part is ``level`` × :data:`BACKDRIVE_TORQUE_FRACTION` × the joint's torque limit,
 the fraction being Harmonic Drive's CSF-17-100 gear unit (back-driving torque 3.3 N m,
 momentary peak torque 108 N m, so 3.1 %; ratio 100, the ratio class of arm joints). The
-sources and their limits are in ``ftc_opt/models/README.md`` ("Friction of a failed joint").
+sources and their limits are in ``ftc_opt/robots/README.md`` ("Friction of a failed joint").
 ``level`` 0 is a failure emulated by commanding zero torque through a joint-torque loop (the
 paper's experiments, friction compensated), 1 the gear unit's catalogue back-driving torque.
 """
@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import SimulationError
-from ..robot import RobotModel
+from ..model.robot import RobotModel
 
 __all__ = [
     "BACKDRIVE_TORQUE_FRACTION",
@@ -39,7 +39,7 @@ __all__ = [
 
 BACKDRIVE_TORQUE_FRACTION = 3.3 / 108.0
 """Back-driving torque over momentary peak torque of a Harmonic Drive CSF-17-100 gear unit
-(3.3 N m / 108 N m, product page of Harmonic Drive LLC); see ``ftc_opt/models/README.md``."""
+(3.3 N m / 108 N m, product page of Harmonic Drive LLC); see ``ftc_opt/robots/README.md``."""
 
 
 def _non_negative(value: object, name: str, unit: str) -> float:

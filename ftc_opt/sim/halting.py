@@ -25,7 +25,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from ..robot import RobotModel
+from ..model.robot import RobotModel
 from ..trajectories import TaskReference, Trajectory
 
 __all__ = [

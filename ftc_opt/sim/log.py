@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from ..atomic import atomic_open
 from ..machine import machine_description
-from ..robot import RobotModel
+from ..model.robot import RobotModel
 from .metrics import episode_metrics, jsonable, phase_masks
 
 __all__ = ["LIMIT_ARRAYS", "LOG_COLUMNS", "META_FIELDS", "EpisodeResult", "LogColumn", "TickLog"]

@@ -23,7 +23,7 @@ from numpy.typing import ArrayLike
 
 from .._validate import as_vector
 from ..errors import RenderError, SimulationError
-from ..robot import RobotModel
+from ..model.robot import RobotModel
 from .log import EpisodeResult
 
 __all__ = ["MUJOCO_GL_VALUES", "render_episode"]

@@ -1,6 +1,6 @@
 """The episode runner: a controller drives the MuJoCo arm while joints fail and recover.
 
-An *episode* starts at rest at q₀, runs a :class:`~ftc_opt.control.Controller` at
+An *episode* starts at rest at q₀, runs a :class:`~ftc_opt.control.base.Controller` at
 ``control_rate`` (500 Hz by default) against a hand reference, and steps MuJoCo physics at
 ``physics_dt`` (≤ 1 ms) between control ticks, holding the torque (zero-order hold). A
 :class:`~ftc_opt.sim.schedule.FailureSchedule` says which joints have no torque when (free,
@@ -45,11 +45,11 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from .._validate import as_vector
-from ..control import Controller
+from ..control.base import Controller
 from ..errors import ModelError, SelectionError, SimulationError
 from ..indices import GfsIndex
-from ..robot import RobotModel
-from ..state import RobotState
+from ..model.robot import RobotModel
+from ..model.state import RobotState
 from ..trajectories import TaskReference, Trajectory
 from ._checks import real
 from .brakes import LockMethod, check_lock_method, make_brake

@@ -31,8 +31,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import SelectionError, SimulationError, UnknownNameError
-from ..robot import RobotModel
-from ..selection import JointSelection
+from ..model.robot import RobotModel
+from ..model.selection import JointSelection
 from ._checks import finite
 from .friction import JointFriction
 
@@ -129,8 +129,8 @@ class FailureSchedule:
     event scales the joint's torque by its ``scale`` (the smallest when several overlap). The
     friction of the free events that hold is summed per joint (not on locked joints).
     The schedule is split into constant segments at construction, so :meth:`failed_at` is a
-    bisection that returns the same :class:`~ftc_opt.selection.JointSelection` object until the
-    next change (no allocation).
+    bisection that returns the same :class:`~ftc_opt.model.selection.JointSelection` object
+    until the next change (no allocation).
 
     Raises at construction: :class:`~ftc_opt.errors.UnknownJointError` (listing the valid names)
     for a joint not in the robot, :class:`~ftc_opt.errors.SelectionError` if at some time every

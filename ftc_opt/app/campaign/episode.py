@@ -31,7 +31,7 @@ from ...campaign.distribution import MotionSpec, Scenario
 from ...campaign.plant import JointSensor, build_plant
 from ...detection import ENCODER_19_BIT, EncoderSensor, ObservedController, SensorModel
 from ...indices import GfsIndex
-from ...robot import RobotModel, load_robot
+from ...model.robot import RobotModel, load_robot
 from ...simulation import (
     EpisodeResult,
     FailureEvent,

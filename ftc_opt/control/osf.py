@@ -13,8 +13,8 @@ closed loop ẍ = ẍ* exactly under full actuation, consistent with q̈* = J̄ 
 The controller switches between the two forms whenever the actuation selection changes.
 
 Locked (braked) joints do not move: both forms are then those of the reduced arm, with the
-constrained inverse inertia Ā⁻¹ (:func:`~ftc_opt.operational.constrained_inverse_inertia`) in
-place of A⁻¹ and zero torque commanded at the locked joints (the brake carries theirs). A
+constrained inverse inertia Ā⁻¹ (:func:`~ftc_opt.control.operational.constrained_inverse_inertia`)
+in place of A⁻¹ and zero torque commanded at the locked joints (the brake carries theirs). A
 degraded actuator that delivers a fraction s of its command is commanded Γ / s.
 
 Self-motion torque Γ_f (one :class:`SelfMotion` per method):
@@ -42,14 +42,14 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from .control import Controller, TaskGains
-from .errors import ModelError, UnknownNameError
-from .indices import QuadraticIndex, damped_inverse
+from ..errors import ModelError, UnknownNameError
+from ..indices import QuadraticIndex, damped_inverse
+from ..model.robot import RobotModel
+from ..model.selection import JointSelection
+from ..model.state import RobotState
+from ..trajectories import TaskReference
+from .base import Controller, TaskGains
 from .operational import OperationalSpace, UnderactuatedSpace, constrained_inverse_inertia
-from .robot import RobotModel
-from .selection import JointSelection
-from .state import RobotState
-from .trajectories import TaskReference
 
 
 class SelfMotion:

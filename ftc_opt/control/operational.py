@@ -1,6 +1,6 @@
 """Operational-space quantities, fully and under-actuated (the paper's equations 2-11).
 
-All functions take a :class:`~ftc_opt.state.RobotState` already updated for this tick and
+All functions take a :class:`~ftc_opt.model.state.RobotState` already updated for this tick and
 return NumPy arrays. With locked (braked) joints L the arm moves as the reduced arm of the other
 joints R: pass the constrained inverse inertia Ā⁻¹ of :func:`constrained_inverse_inertia`
 (A_RR⁻¹ embedded, zero on L) as ``Ainv`` and every formula below holds for the reduced arm.
@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .selection import JointSelection
-from .state import RobotState
+from ..model.selection import JointSelection
+from ..model.state import RobotState
 
 
 @dataclass(frozen=True)

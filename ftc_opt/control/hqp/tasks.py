@@ -25,11 +25,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._validate import as_vector
-from ..errors import ShapeError
-from ..indices import GfsIndex
-from ..selection import JointSelection
-from ..state import RobotState
+from ..._validate import as_vector
+from ...errors import ShapeError
+from ...indices import GfsIndex
+from ...model.selection import JointSelection
+from ...model.state import RobotState
 
 Array = NDArray[np.float64]
 

@@ -4,11 +4,11 @@ A controller maps (state, hand reference, which joints are actuated now) to join
 
     tau = controller.compute(state, reference, actuation, t)
 
-``actuation`` is the :class:`~ftc_opt.selection.JointSelection` whose ``failed`` joints have no
-torque *now* (oracle knowledge from the failure schedule, as in the paper's experiments). The
+``actuation`` is the :class:`~ftc_opt.model.selection.JointSelection` whose ``failed`` joints have
+no torque *now* (oracle knowledge from the failure schedule, as in the paper's experiments). The
 returned torque must be exactly 0 on those joints. After each call ``xdd_star`` holds the task
-acceleration reference ẍ* the controller used (m/s^2), which episodes log and use to evaluate
-𝓕; ``anticipated`` is the selection whose failure the controller guards against (or None).
+acceleration reference ẍ* the controller used (m/s^2), which episodes log and use to evaluate 𝓕;
+``anticipated`` is the selection whose failure the controller guards against (or None).
 """
 
 from __future__ import annotations
@@ -19,10 +19,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .robot import RobotModel
-from .selection import JointSelection
-from .state import RobotState
-from .trajectories import TaskReference
+from ..model.robot import RobotModel
+from ..model.selection import JointSelection
+from ..model.state import RobotState
+from ..trajectories import TaskReference
 
 
 @dataclass(frozen=True)

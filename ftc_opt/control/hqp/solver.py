@@ -41,14 +41,14 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._validate import as_vector
-from ..control import Controller, TaskGains
-from ..errors import ShapeError
-from ..qp import QpBackend, QpProblem, QpSolution, QpStatus, make_backend
-from ..robot import RobotModel
-from ..selection import JointSelection
-from ..state import RobotState
-from ..trajectories import TaskReference
+from ..._validate import as_vector
+from ...errors import ShapeError
+from ...model.robot import RobotModel
+from ...model.selection import JointSelection
+from ...model.state import RobotState
+from ...qp import QpBackend, QpProblem, QpSolution, QpStatus, make_backend
+from ...trajectories import TaskReference
+from ..base import Controller, TaskGains
 from .limits import Limit
 from .tasks import GfsTask, Task, TaskTerms, TickContext
 

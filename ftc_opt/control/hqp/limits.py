@@ -18,8 +18,8 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-from ..compiled import FastFunction
-from ..robot import RobotModel
+from ...compiled import FastFunction
+from ...model.robot import RobotModel
 from .tasks import TickContext
 
 Array = NDArray[np.float64]

@@ -1,0 +1,146 @@
+"""Hierarchical QP control: tasks (:mod:`.tasks`), limits (:mod:`.limits`) and the lexicographic
+solver (:mod:`.solver`), composed like an IK library composes tasks and limits.
+
+``HierarchicalQP(robot, levels=[[task, ...], ...], limits=[...])`` keeps the dynamics and the
+zero torque of the failed joints built in. :func:`gfs_hqp` is the project's GFS controller
+(``hqp_gfs``): hand task > GFS Gauss-Newton reduction > joint damping, within viable joint-limit
+acceleration bounds.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+
+from numpy.typing import ArrayLike
+
+from ...indices import GfsIndex
+from ...model.robot import RobotModel
+from ..base import TaskGains
+from .limits import JointLimit, Limit, joint_limit_acceleration_bounds
+from .solver import HierarchicalQP, HqpResult, HqpStatus, LevelResult
+from .tasks import (
+    FailedJointTask,
+    GfsTask,
+    HandTask,
+    JointDampingTask,
+    JointTrajectoryTask,
+    PassiveJointDampingTask,
+    Task,
+    TaskTerms,
+    TickContext,
+)
+
+__all__ = [
+    "FailedJointTask",
+    "GfsTask",
+    "HandTask",
+    "HierarchicalQP",
+    "HqpResult",
+    "HqpSettings",
+    "HqpStatus",
+    "JointDampingTask",
+    "JointLimit",
+    "JointTrajectoryTask",
+    "LevelResult",
+    "Limit",
+    "PassiveJointDampingTask",
+    "Task",
+    "TaskTerms",
+    "TickContext",
+    "gfs_hqp",
+    "joint_limit_acceleration_bounds",
+]
+
+
+@dataclass(frozen=True)
+class HqpSettings:
+    """Parameters of :func:`gfs_hqp` (units in comments).
+
+    The defaults were chosen once, for both robots, on the ``tuning`` fault campaign by the rule
+    of ``experiments/tune_hqp_campaign.py`` (results/tuning/hqp_campaign/chosen.json: only the
+    preview time moved, from 0.35 s to 0.2 s, and within the noise of 40 episodes); results
+    are reported on the ``standard`` campaign, which has its own seed.
+    """
+
+    task: TaskGains = field(default_factory=TaskGains)
+    preview_time: float = 0.2  # T_p of the GFS Gauss-Newton step, s
+    gfs_reduction: float = 1.0  # α: the GFS level asks ẍ_f⁺ = (1 − α) ẍ_f over the preview, -
+    gfs_levenberg: float = 1e-2  # μ of the GFS level, relative to ‖G‖²_F, -
+    damping: float = 5.0  # K_d of the damping level (and of the GFS level's μ term), 1/s
+    posture_gain: float = 0.0  # K_p of the damping level, 1/s²
+    task_levenberg: float = 1e-10  # μ of the hand level's uniqueness damping, -
+    torque_regularisation: float = 1e-6  # ε of the damping level, (rad/s²)² per (N m)²
+    limit_dt: float = 0.002  # step of the joint-limit bounds, s (the control period)
+    brake_acceleration: float = 20.0  # a_brake of the joint-limit bounds, rad/s²
+    limit_margin: float = 0.02  # position margin of the hand level's bounds, rad
+    self_motion_margin: float = 0.25  # wider margin for the levels below the hand, rad
+    gfs_level: bool = True  # False: no GFS level (hand + damping only)
+    regularisation_level: bool = True  # False: rely on the GFS level's μ term (one QP less)
+    passive_damping: float = 0.0  # K_f of an optional level on failed joints, 1/s; 0: off
+    passive_weight: float = 0.0  # w_f: the GFS level's μ term weighs failed joints (1 + w_f), -
+    failed_joint_damping: float = 0.0  # K_d of the failed-joint steering level, 1/s
+    failed_joint_stiffness: float = 0.0  # K_p of that level, 1/s²; both 0: no such level
+    failed_joint_preview: float = 0.2  # preview step of that level's viability bounds, s
+    failed_joint_speed: float = 2.5  # speed those bounds keep the failed joints under, rad/s
+    failed_joint_brake: float = 5.0  # deceleration those bounds assume, rad/s²
+    failed_joint_box: bool = True  # False: no hard limit box on failed joints (steer instead)
+
+
+def gfs_hqp(
+    robot: RobotModel,
+    anticipated: Iterable[str | int],
+    settings: HqpSettings | None = None,
+    *,
+    weight: ArrayLike | None = None,
+    backend: str = "proxsuite",
+    gfs_index: GfsIndex | None = None,
+) -> HierarchicalQP:
+    """The ``hqp_gfs`` controller: levels hand > [passive] > GFS > damping (see HqpSettings)."""
+    s = settings or HqpSettings()
+    index = gfs_index or GfsIndex(robot, list(anticipated), weight=weight)
+    limit = JointLimit(
+        robot,
+        s.limit_dt,
+        s.brake_acceleration,
+        s.limit_margin,
+        s.self_motion_margin,
+        actuated_only=not s.failed_joint_box,
+    )
+    levels: list[list[Task]] = [[HandTask(s.task_levenberg, s.damping)]]
+    if s.failed_joint_damping > 0.0 or s.failed_joint_stiffness > 0.0:
+        levels.append(
+            [
+                FailedJointTask(
+                    robot,
+                    s.failed_joint_damping,
+                    s.failed_joint_stiffness,
+                    s.failed_joint_preview,
+                    s.failed_joint_speed,
+                    s.failed_joint_brake,
+                    s.limit_margin,
+                )
+            ]
+        )
+    if s.passive_damping > 0.0:
+        levels.append([PassiveJointDampingTask(robot.nq, s.passive_damping)])
+    if s.gfs_level:
+        levels.append(
+            [
+                GfsTask(
+                    index,
+                    s.preview_time,
+                    s.gfs_reduction,
+                    s.gfs_levenberg,
+                    s.damping,
+                    s.passive_weight,
+                )
+            ]
+        )
+    if s.regularisation_level or not s.gfs_level:
+        levels.append(
+            [JointDampingTask(robot.nq, s.damping, s.posture_gain, s.torque_regularisation)]
+        )
+    ctrl = HierarchicalQP(robot, levels, [limit], gains=s.task, backend=backend, name="hqp_gfs")
+    ctrl.anticipated = index.selection
+    return ctrl
