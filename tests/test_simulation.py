@@ -304,6 +304,39 @@ def test_equality_lock_agrees_with_exact_lock(tmp_path: Path) -> None:
 
 
 # ---------------------------------------------------------------------- halting rule
+class SeesGc(JointPD):
+    """Records whether Python's cyclic garbage collector is on at each tick."""
+
+    def __init__(self, robot: RobotModel) -> None:
+        super().__init__(robot)
+        self.gc_on: list[bool] = []
+
+    def compute(self, st, ref, actuation, t):
+        import gc
+
+        self.gc_on.append(gc.isenabled())
+        return super().compute(st, ref, actuation, t)
+
+
+def test_garbage_collector_is_paused_in_the_loop_and_restored() -> None:
+    import gc
+
+    r, q0 = humanoid_q0()
+    assert gc.isenabled()
+    ctl = SeesGc(r)
+    run_episode(r, ctl, regulate(r, q0), None, 0.02, q0=q0)
+    assert ctl.gc_on and not any(ctl.gc_on) and gc.isenabled()
+    ctl = SeesGc(r)
+    run_episode(r, ctl, regulate(r, q0), None, 0.02, q0=q0, pause_gc=False)
+    assert all(ctl.gc_on) and gc.isenabled()
+    gc.disable()
+    try:  # a caller that had it off keeps it off
+        run_episode(r, SeesGc(r), regulate(r, q0), None, 0.02, q0=q0)
+        assert not gc.isenabled()
+    finally:
+        gc.enable()
+
+
 def test_halt_tracking_error() -> None:
     r = robot("panda")
     far = Regulation(hand_position(r, r.home) + np.array([0.2, 0.0, 0.0]))

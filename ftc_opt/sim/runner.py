@@ -32,6 +32,7 @@ as a non-finite state instead of a silent reset to the start posture).
 from __future__ import annotations
 
 import copy
+import gc
 import math
 import sys
 import time
@@ -268,6 +269,7 @@ def run_episode(
     log_path: str | Path | None = None,
     plant: mujoco.MjModel | None = None,
     sensor: Sensor | None = None,
+    pause_gc: bool = True,
 ) -> EpisodeResult:
     """Simulate one episode and return its log (see the module docstring for the rules).
 
@@ -297,6 +299,8 @@ def run_episode(
             plant's joints while they hold.
         sensor: what the controller sees of (q, q̇); None: the exact state. Logs and the
             halting rule use the true state.
+        pause_gc: pause Python's cyclic garbage collector during the loop (collected once
+            before it), as a real-time loop would, so that no collection lands in a timed tick.
 
     Raises (before the loop only): :class:`~ftc_opt.errors.ArgumentTypeError` for a time or
     rate that is not a number; :class:`SimulationError` for invalid rates or durations, a
@@ -367,69 +371,79 @@ def run_episode(
     except Exception as exc:
         halt = halt_record(0.0, HaltCause.CONTROLLER_ERROR, exc)
 
-    # --- the loop: one iteration per physics step, a control tick every n_sub steps
-    n_steps = n_ticks * n_sub
-    for s in range(0 if halt is None else n_steps + 1, n_steps + 1):
-        t = s * dt
-        try:
-            cause = sim.begin_step(t)
-        except Exception as exc:
-            halt = halt_record(t, HaltCause.SIMULATOR_ERROR, exc)
-            break
-        if cause is not None:
-            halt = halt_record(t, cause)
-            break
-        if s == n_steps:  # the final state is checked, not stepped
-            break
-        i, sub = divmod(s, n_sub)
-        if sub == 0:  # --- control tick (the controller sees the sensed state)
-            if sensor is None:
-                np.copyto(q, qpos)
-                np.copyto(qd, qvel)
-            seg = sim.seg
-            t0 = perf()
+    # --- the loop: one iteration per physics step, a control tick every n_sub steps. Python's
+    # cyclic garbage collector is paused meanwhile (a collection of a large heap takes ~10 ms,
+    # which would land inside some tick); reference counting still frees what the loop drops.
+    paused = pause_gc and gc.isenabled()
+    if paused:
+        gc.collect()
+        gc.disable()
+    try:
+        n_steps = n_ticks * n_sub
+        for s in range(0 if halt is None else n_steps + 1, n_steps + 1):
+            t = s * dt
             try:
-                if sensor is not None:
-                    sensor.measure(qpos, qvel, q, qd)
-                st.update(q, qd)
-                cmd = controller.compute(st, ref, seg.failed, t)
-                t1 = perf()
-                if type(cmd) is not np.ndarray:
-                    cmd = np.asarray(cmd, dtype=float)
-                if cmd.shape != (k,):
-                    raise SimulationError(f"command has shape {cmd.shape}, not ({k},)")
+                cause = sim.begin_step(t)
             except Exception as exc:
-                halt = halt_record(t, HaltCause.CONTROLLER_ERROR, exc)
+                halt = halt_record(t, HaltCause.SIMULATOR_ERROR, exc)
                 break
-            if not math.isfinite(float(cmd.sum())):
-                halt = halt_record(t, HaltCause.NON_FINITE)
+            if cause is not None:
+                halt = halt_record(t, cause)
                 break
-            L_t[i] = t
-            L_q[i] = qpos
-            L_qd[i] = qvel
-            L_tau[i] = cmd
-            L_x[i] = st.x if sensor is None else ee_pos  # bit-equal when q is exact
-            L_xd[i] = ref.x
-            L_xdd[i] = controller.xdd_star
-            L_failed[i] = seg.failed_mask
-            L_locked[i] = seg.locked_mask
-            L_us[i] = (t1 - t0) * 1e-3
-        try:
-            if sub == 0:
-                if gfs is not None:
-                    g0 = perf()
-                    L_gfs[i] = gfs.value_and_gradient(L_q[i], L_qd[i], controller.xdd_star)[0]
-                    gfs_ns += perf() - g0
-                n_logged = i + 1
-                sim.apply(cmd)  # zero-order hold until the next tick
-            sim.end_step()
-            if sub == 0:
-                L_app[i] = act_force
-        except Exception as exc:
-            halt = halt_record(t, HaltCause.SIMULATOR_ERROR, exc)
-            break
-        if bar is not None and sub == n_sub - 1 and (i + 1) % bar_every == 0:
-            bar.update(bar_every)
+            if s == n_steps:  # the final state is checked, not stepped
+                break
+            i, sub = divmod(s, n_sub)
+            if sub == 0:  # --- control tick (the controller sees the sensed state)
+                if sensor is None:
+                    np.copyto(q, qpos)
+                    np.copyto(qd, qvel)
+                seg = sim.seg
+                t0 = perf()
+                try:
+                    if sensor is not None:
+                        sensor.measure(qpos, qvel, q, qd)
+                    st.update(q, qd)
+                    cmd = controller.compute(st, ref, seg.failed, t)
+                    t1 = perf()
+                    if type(cmd) is not np.ndarray:
+                        cmd = np.asarray(cmd, dtype=float)
+                    if cmd.shape != (k,):
+                        raise SimulationError(f"command has shape {cmd.shape}, not ({k},)")
+                except Exception as exc:
+                    halt = halt_record(t, HaltCause.CONTROLLER_ERROR, exc)
+                    break
+                if not math.isfinite(float(cmd.sum())):
+                    halt = halt_record(t, HaltCause.NON_FINITE)
+                    break
+                L_t[i] = t
+                L_q[i] = qpos
+                L_qd[i] = qvel
+                L_tau[i] = cmd
+                L_x[i] = st.x if sensor is None else ee_pos  # bit-equal when q is exact
+                L_xd[i] = ref.x
+                L_xdd[i] = controller.xdd_star
+                L_failed[i] = seg.failed_mask
+                L_locked[i] = seg.locked_mask
+                L_us[i] = (t1 - t0) * 1e-3
+            try:
+                if sub == 0:
+                    if gfs is not None:
+                        g0 = perf()
+                        L_gfs[i] = gfs.value_and_gradient(L_q[i], L_qd[i], controller.xdd_star)[0]
+                        gfs_ns += perf() - g0
+                    n_logged = i + 1
+                    sim.apply(cmd)  # zero-order hold until the next tick
+                sim.end_step()
+                if sub == 0:
+                    L_app[i] = act_force
+            except Exception as exc:
+                halt = halt_record(t, HaltCause.SIMULATOR_ERROR, exc)
+                break
+            if bar is not None and sub == n_sub - 1 and (i + 1) % bar_every == 0:
+                bar.update(bar_every)
+    finally:
+        if paused:
+            gc.enable()
     wall = (perf() - wall0) * 1e-9
     if bar is not None:
         bar.update(n_logged - bar.n)
