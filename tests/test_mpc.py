@@ -15,6 +15,8 @@ from conftest import dynamics, robot
 
 from ftc_opt.errors import FtcError, ShapeError, UnknownNameError
 from ftc_opt.indices import GfsIndex
+from ftc_opt.model.selection import JointSelection
+from ftc_opt.model.state import RobotState
 from ftc_opt.mpc import (
     SOLVERS,
     GfsMPC,
@@ -24,9 +26,7 @@ from ftc_opt.mpc import (
     MpcStatus,
     available_solvers,
 )
-from ftc_opt.selection import JointSelection
 from ftc_opt.simulation import FailureSchedule, hand_position, run_episode
-from ftc_opt.state import RobotState
 from ftc_opt.trajectories import Regulation, TaskReference
 
 ROBOT = "humanoid_arm"

@@ -18,6 +18,8 @@ from conftest import dynamics, robot
 
 from ftc_opt.errors import MpcConfigError, UnknownNameError
 from ftc_opt.indices import GfsIndex
+from ftc_opt.model.selection import JointSelection
+from ftc_opt.model.symbolic import SymbolicDynamics
 from ftc_opt.mpc import (
     DecisionLayout,
     GaussNewtonSqp,
@@ -35,8 +37,6 @@ from ftc_opt.mpc.controller import _Plan
 from ftc_opt.mpc.layout import held_index, interpolate, shift_blocks
 from ftc_opt.mpc.solvers import SolverSpec, solver_spec
 from ftc_opt.mpc.stage import _CACHE, stage_functions
-from ftc_opt.selection import JointSelection
-from ftc_opt.symbolic import SymbolicDynamics
 
 ROBOT = "humanoid_arm"
 ANTICIPATED = (3,)

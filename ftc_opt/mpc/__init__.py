@@ -3,7 +3,7 @@
 Gradient projection on the GFS 𝓕 stops at local optima. :class:`GfsMPC` instead optimises a
 whole short trajectory of the full rigid-body dynamics, so the predicted 𝓕 along the horizon
 (not only its local slope) decides the motion. :class:`MpcController` runs it in episodes,
-over the 500 Hz :class:`~ftc_opt.hqp.HierarchicalQP` (method ``mpc_gfs``) or alone.
+over the 500 Hz :class:`~ftc_opt.control.hqp.HierarchicalQP` (method ``mpc_gfs``) or alone.
 
 The package separates what is solved from how:
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from ..selection import JointSelection
+from ..model.selection import JointSelection
 from .layout import DecisionLayout
 from .problem import OptimalControlProblem
 

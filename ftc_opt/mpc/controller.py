@@ -1,5 +1,5 @@
 """:class:`MpcController`: :class:`~ftc_opt.mpc.GfsMPC` run in episodes, at a slow rate over the
-500 Hz :class:`~ftc_opt.hqp.HierarchicalQP` (method ``mpc_gfs``) or alone."""
+500 Hz :class:`~ftc_opt.control.hqp.HierarchicalQP` (method ``mpc_gfs``) or alone."""
 
 from __future__ import annotations
 
@@ -12,8 +12,7 @@ from numpy.typing import NDArray
 
 from ..compiled import Mode
 from ..control import Controller, TaskGains
-from ..errors import MpcConfigError, UnknownNameError
-from ..hqp import (
+from ..control.hqp import (
     GfsTask,
     HandTask,
     HierarchicalQP,
@@ -22,11 +21,12 @@ from ..hqp import (
     JointTrajectoryTask,
     Task,
 )
+from ..errors import MpcConfigError, UnknownNameError
 from ..indices import GfsIndex
-from ..robot import RobotModel
-from ..selection import JointSelection
-from ..state import RobotState
-from ..symbolic import SymbolicDynamics
+from ..model.robot import RobotModel
+from ..model.selection import JointSelection
+from ..model.state import RobotState
+from ..model.symbolic import SymbolicDynamics
 from ..trajectories import TaskReference, Trajectory
 from .gfs_mpc import GfsMPC
 from .layout import held_index, interpolate
@@ -70,9 +70,10 @@ class MpcController(Controller):
 
     * ``mode="hqp"`` (default): the HQP keeps its strict hand task on level 1 and tracks the plan
       on the level below it (no GFS level unless ``hqp_gfs_level``: the MPC is the GFS
-      minimiser), through a :class:`~ftc_opt.hqp.JointTrajectoryTask` (:attr:`plan_task`) whose
-      target is the tracking law q̈ = q̈_p + K_d (q̇_p − q̇) + K_p (q_p − q), with (q_p, q̇_p, q̈_p)
-      the plan at the current time.
+      minimiser), through a :class:`~ftc_opt.control.hqp.JointTrajectoryTask`
+      (:attr:`plan_task`) whose target is the tracking law
+      q̈ = q̈_p + K_d (q̇_p − q̇) + K_p (q_p − q), with (q_p, q̇_p, q̈_p) the plan at the
+      current time.
     * ``mode="alone"``: the plan's torque of the current step is applied directly (zero-order
       hold; zero on the failed joints, clipped to the limits); nothing else closes the loop.
 

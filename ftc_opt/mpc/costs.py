@@ -42,7 +42,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-from ..selection import JointSelection
+from ..model.selection import JointSelection
 from .stage import StageFunctions
 
 Array = NDArray[np.float64]

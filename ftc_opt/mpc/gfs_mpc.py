@@ -17,9 +17,9 @@ from ..compiled import Mode
 from ..control import TaskGains
 from ..errors import MpcConfigError, ShapeError
 from ..indices import GfsIndex
-from ..robot import RobotModel
-from ..selection import JointSelection
-from ..symbolic import SymbolicDynamics
+from ..model.robot import RobotModel
+from ..model.selection import JointSelection
+from ..model.symbolic import SymbolicDynamics
 from ..trajectories import TaskReference, Trajectory
 from .bounds import nlp_bounds
 from .guesses import hold_guess, rollout_guess

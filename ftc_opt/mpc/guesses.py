@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from ..selection import JointSelection
-from ..state import RobotState
+from ..model.selection import JointSelection
+from ..model.state import RobotState
 from .layout import DecisionLayout
 from .problem import OptimalControlProblem
 

@@ -48,9 +48,9 @@ from numpy.typing import NDArray
 from ..control import TaskGains
 from ..errors import MpcConfigError, UnknownNameError
 from ..indices import GfsIndex
-from ..robot import RobotModel
-from ..selection import JointSelection
-from ..symbolic import SymbolicDynamics
+from ..model.robot import RobotModel
+from ..model.selection import JointSelection
+from ..model.symbolic import SymbolicDynamics
 from .costs import (
     AccelerationCost,
     CostTerm,

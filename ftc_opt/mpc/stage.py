@@ -12,8 +12,8 @@
 each also with its dense Jacobians (``node_jac``, ``step_jac``). They are compiled to C once per
 robot and anticipated set (:func:`~ftc_opt.compiled.compile_function`, cached on disk; N, Δt,
 weights and gains change nothing compiled; ~45 s per robot and anticipated set on the first
-call), and kept per :class:`~ftc_opt.symbolic.SymbolicDynamics` object for as long as it lives.
-The inverse form's step Jacobian has ~28 k SX instructions against ~49 k for the forward one.
+call), and kept per :class:`~ftc_opt.model.symbolic.SymbolicDynamics` object for as long as it
+lives. The inverse form's step Jacobian has ~28 k SX instructions against ~49 k for the forward one.
 """
 
 from __future__ import annotations
@@ -30,8 +30,8 @@ from numpy.typing import NDArray
 from ..compiled import Mode, compile_function
 from ..errors import CompilationError
 from ..indices import GfsIndex, chol_solve
-from ..robot import RobotModel
-from ..symbolic import SymbolicDynamics
+from ..model.robot import RobotModel
+from ..model.symbolic import SymbolicDynamics
 
 Array = NDArray[np.float64]
 Formulation = Literal["inverse", "forward"]

@@ -35,7 +35,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-from ..selection import JointSelection
+from ..model.selection import JointSelection
 from .costs import CostContext, Rows
 from .layout import DecisionLayout
 from .problem import OptimalControlProblem
