@@ -29,9 +29,9 @@ from ftc_opt.app.methods import make_controller, symbolic_dynamics
 from ftc_opt.app.provenance import provenance
 from ftc_opt.indices import GfsIndex
 from ftc_opt.machine import machine_description
+from ftc_opt.model.robot import load_robot
+from ftc_opt.model.selection import JointSelection
 from ftc_opt.mpc import GfsMPC, available_solvers
-from ftc_opt.robot import load_robot
-from ftc_opt.selection import JointSelection
 from ftc_opt.simulation import FailureSchedule, hand_position, run_episode
 
 ROBOT = "humanoid_arm"
