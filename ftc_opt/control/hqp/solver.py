@@ -50,6 +50,7 @@ from ...qp import QpBackend, QpProblem, QpSolution, QpStatus, make_backend
 from ...trajectories import TaskReference
 from ..base import Controller, TaskGains
 from .limits import Limit
+from .problems import level_qp, relaxation_qp
 from .tasks import GfsTask, Task, TaskTerms, TickContext
 
 Array = NDArray[np.float64]
@@ -250,93 +251,19 @@ class HierarchicalQP(Controller):
         ub: Array,
         out: QpProblem | None = None,
     ) -> QpProblem:
-        """The QP of one level over q̈ (module docstring): objective of ``terms``, equalities
-        (failed joints' zero torque, then the ``kept`` optima C q̈ = c of the levels above),
-        torque rows of the actuated joints, the box. Written into ``out`` when given."""
-        st, act = ctx.state, ctx.actuation
-        k = self.k
-        F, L, U = list(act.free), list(act.locked), list(act.actuated)
-        n_eq = len(F) + len(L) + sum(C.shape[0] for C, _ in kept)
-        if out is None:
-            out = QpProblem(
-                H=np.zeros((k, k)),
-                g=np.zeros(k),
-                A=np.zeros((n_eq, k)),
-                b=np.zeros(n_eq),
-                C=np.zeros((len(U), k)),
-                l=np.zeros(len(U)),
-                u=np.zeros(len(U)),
-                lb=np.zeros(k),
-                ub=np.zeros(k),
-            )
-        H, g = out.H, out.g
-        H[:] = 0.0
-        g[:] = 0.0
-        diag = H.reshape(-1)[:: k + 1]
-        eps = 0.0
-        for tt in terms:
-            H += tt.C.T @ tt.C
-            g -= tt.C.T @ tt.d
-            if tt.mu > 0.0:
-                w2 = 1.0 if tt.mu_weights is None else tt.mu_weights**2
-                diag += tt.mu * w2
-                if tt.r is not None:
-                    g -= tt.mu * w2 * tt.r
-            eps += tt.eps_tau
-        if eps > 0.0:
-            H += eps * (st.A.T @ st.A)
-            g += eps * (st.A.T @ st.h)
-        row = 0
-        if F:
-            out.A[: len(F)] = st.A[F]
-            np.negative(st.h[F], out=out.b[: len(F)])
-            row = len(F)
-        if L:
-            out.A[row : row + len(L)] = self._eye[L]
-            out.b[row : row + len(L)] = 0.0
-            row += len(L)
-        for C, c in kept:
-            m = C.shape[0]
-            out.A[row : row + m] = C
-            out.b[row : row + m] = c
-            row += m
-        if U:
-            out.C[:] = st.A[U]
-            out.l[:] = -self._tau_lim[U] - st.h[U]
-            out.u[:] = self._tau_lim[U] - st.h[U]
-        out.lb[:] = lb
-        out.ub[:] = ub
-        return out
+        """The QP of one level over q̈ (:func:`~.problems.level_qp` with this controller's
+        torque limits). Written into ``out`` when given."""
+        return level_qp(ctx.state, ctx.actuation, terms, kept, lb, ub, self._tau_lim, out)
 
     def limit_relaxation(
         self, ctx: TickContext, lb: Array, ub: Array
     ) -> tuple[Array, Array, float]:
-        """Smallest widening of the box compatible with the failed-joint and torque constraints:
-        min ‖q̈ − p‖² over (q̈, p) with p in the box (an inverted box is first swapped); returns
-        the widened box and the slack ‖q̈ − p‖∞ (rad/s², inf if the QP fails)."""
-        st, act = ctx.state, ctx.actuation
+        """Smallest widening of the box compatible with the failed-joint and torque constraints
+        (:func:`~.problems.relaxation_qp`); returns the widened box and the slack ‖q̈ − p‖∞
+        (rad/s², inf if the QP fails)."""
         k = self.k
-        F, L, U = list(act.free), list(act.locked), list(act.actuated)
         lo, hi = np.minimum(lb, ub), np.maximum(lb, ub)
-        eye = self._eye
-        H = np.block([[eye, -eye], [-eye, eye]]) + 1e-9 * np.eye(2 * k)
-        A = np.zeros((len(F) + len(L), 2 * k))
-        A[: len(F), :k] = st.A[F]
-        A[len(F) :, :k] = eye[L]
-        C = np.zeros((len(U), 2 * k))
-        C[:, :k] = st.A[U]
-        big = 1e10
-        prob = QpProblem(
-            H=H,
-            g=np.zeros(2 * k),
-            A=A,
-            b=np.concatenate([-st.h[F], np.zeros(len(L))]),
-            C=C,
-            l=-self._tau_lim[U] - st.h[U],
-            u=self._tau_lim[U] - st.h[U],
-            lb=np.concatenate([np.full(k, -big), lo]),
-            ub=np.concatenate([np.full(k, big), hi]),
-        )
+        prob = relaxation_qp(ctx.state, ctx.actuation, lb, ub, self._tau_lim)
         backend = self._backends[-1]
         sol = backend.solve(prob, self._outer_limit(backend, self._remaining))
         self._remaining -= sol.iterations
