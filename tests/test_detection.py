@@ -251,6 +251,35 @@ def test_onset_scan_equals_the_brute_force_scan() -> None:
         iso.modes[j] = JointMode.HEALTHY
 
 
+def test_no_detection_in_the_grace_after_a_recovery() -> None:
+    """A residual excursion of 40 ms on a healthy joint is detected, unless it starts right after
+    another joint's recovery (the residual of a released brake still decaying): within
+    ``recovery_grace`` nothing is detected, after it detection works again."""
+    from ftc_opt.detection import FaultIsolator
+
+    r = robot(ROBOT)
+    k, dt = r.nq, 0.002
+    zeros = np.zeros(k)
+
+    def run(recover: bool, start: int, grace: float = 0.06) -> list[tuple[int, JointMode]]:
+        iso = FaultIsolator(r, IsolationSettings(recovery_grace=grace), dt=dt)
+        for i in range(60):  # warm-up, healthy and quiet
+            iso.update(i * dt, r.home, zeros, zeros, zeros, zeros)
+        if recover:
+            iso._set(0, JointMode.LOCKED)
+            iso._set(0, JointMode.HEALTHY)  # the brake of joint 0 released at tick 60
+        res = zeros.copy()
+        for i in range(60, 140):
+            res[1] = 20.0 if start <= i < start + 20 else 0.0
+            iso.update(i * dt, r.home, zeros, res, zeros, zeros)
+        return [(d.joint, d.mode) for d in iso.decisions if d.joint == 1]
+
+    assert (1, JointMode.PENDING) in run(recover=False, start=62)
+    assert run(recover=True, start=62) == []  # within 60 ms of the release
+    assert (1, JointMode.PENDING) in run(recover=True, start=100)  # 80 ms after it
+    assert (1, JointMode.PENDING) in run(recover=True, start=62, grace=0.0)
+
+
 def test_isolation_settings_are_validated() -> None:
     with pytest.raises(DetectionConfigError, match="free_scale"):
         IsolationSettings(free_scale=0.9, healthy_scale=0.5)

@@ -44,6 +44,11 @@ response, fitted as above with forgetting over ``recovery_time``, gives ŝ ≈ 0
 ≈ 1 once the actuator is back: healthy again after ``recovery_ticks`` ticks in a row with
 ŝ > ``recovery_scale``. A locked joint that moves again (released brake)
 is healthy again at once.
+
+After a recovery no joint is detected for ``recovery_grace`` s: the residual still carries the
+torque the failed actuator or the brake did not deliver, decaying through the observer's and the
+residual filter's lags (time constants 1/K_O and ``residual_time``), and the controller's command
+changes abruptly with the announced actuation.
 """
 
 from __future__ import annotations
@@ -115,6 +120,7 @@ class IsolationSettings:
     recovery_time: float = 0.2
     recovery_scale: float = 0.6
     recovery_ticks: int = 10
+    recovery_grace: float = 0.06
     history: int = 100
 
     def __post_init__(self) -> None:
@@ -294,6 +300,7 @@ class FaultIsolator:
         self._since: dict[int, int] = {}  # tick of the last mode change
         self._announced_scale = np.ones(k)
         self._onset = np.zeros(k, dtype=int)  # tick k₀ at which the fault began
+        self._grace_until = 0  # no detection before this tick (after a recovery)
         self.actuation = JointSelection(k, ())
         self._t = 0.0
 
@@ -330,6 +337,13 @@ class FaultIsolator:
         self.actuation = JointSelection(self.k, tuple(failed), names, tuple(locked), tuple(scale))
 
     def _set(self, j: int, mode: JointMode, scale: float = 1.0) -> None:
+        recovered = mode is JointMode.HEALTHY and self.modes[j] in (
+            JointMode.FREE,
+            JointMode.LOCKED,
+            JointMode.DEGRADED,
+        )
+        if recovered:
+            self._grace_until = self._n + round(self.settings.recovery_grace / self.dt)
         self.modes[j] = mode
         self._healthy[j] = mode is JointMode.HEALTHY
         self._since[j] = self._n
@@ -393,6 +407,8 @@ class FaultIsolator:
         self.baseline[quiet] += self._baseline_rate * (rf[quiet] - self.baseline[quiet])
         self._count[over & healthy] += 1
         self._count[~over] = 0
+        if self._n < self._grace_until:
+            self._count[:] = 0
         self._n += 1
         for j in range(self.k):
             mode = self.modes[j]
