@@ -63,6 +63,7 @@ from numpy.typing import NDArray
 from ..errors import DetectionConfigError
 from ..model.robot import RobotModel
 from ..model.selection import JointSelection
+from .fit import ChainArgs, ChainResponse, ScaleFit
 
 Array = NDArray[np.float64]
 
@@ -146,107 +147,6 @@ class IsolationSettings:
             )
 
 
-class _Chain:
-    """What a torque acting at a joint becomes in the isolator's residual: the velocity's
-    difference and filter (matched by the observer), the observer's low-pass, the residual
-    filter; one scalar signal."""
-
-    def __init__(self, a: float, b: float, stages: int, alpha: float, differenced: bool) -> None:
-        self.a, self.b, self.alpha, self.differenced = a, b, alpha, differenced
-        self.last = 0.0
-        self.filt = 0.0
-        self.obs = 0.0
-        self.stage = [0.0] * stages
-        self.out = 0.0
-
-    def step(self, u: float) -> float:
-        if self.differenced:
-            u, self.last = 0.5 * (u + self.last), u
-        if self.alpha > 0.0:
-            self.filt = self.alpha * self.filt + (1.0 - self.alpha) * u
-            u = self.filt
-        self.obs += self.a * (u - self.obs)
-        x = self.obs
-        for i, y in enumerate(self.stage):
-            y += self.b * (x - y)
-            self.stage[i] = x = y
-        self.out = x
-        return x
-
-    def state(self) -> list[float]:
-        """The chain's internal state (last input, velocity filter, observer, stages)."""
-        return [self.last, self.filt, self.obs, *self.stage]
-
-    def set_state(self, v: NDArray[np.float64]) -> None:
-        self.last, self.filt, self.obs = float(v[0]), float(v[1]), float(v[2])
-        self.stage = [float(y) for y in v[3:]]
-        self.out = self.stage[-1] if self.stage else self.obs
-
-
-FRICTION_PRIOR = (1.0, 2.0)
-"""Scales (N m s/rad, N m) of the viscous and Coulomb friction the fit allows at a failed joint
-(a back-driven gearbox) without evidence: a ridge of σ² n / scale² with σ = 0.3 N m."""
-
-
-class _Fit:
-    """Least squares of e = (s − 1) φ (φ the command through the residual's chain), with, when
-    ``friction`` is set, the joint's own viscous and Coulomb friction −d q̇ − c sign q̇ (through
-    the same chain) as two more unknowns, so that a free joint whose back-driven gearbox resists
-    its motion is not taken for a degraded actuator."""
-
-    def __init__(self, chain: tuple[float, float, int, float, bool], forget: float, friction: bool):
-        self.forget = forget
-        self.friction = friction
-        self._tau = _Chain(*chain)
-        self._v = _Chain(*chain) if friction else None
-        self._c = _Chain(*chain) if friction else None
-        n = 3 if friction else 1
-        self.S = np.zeros((n, n))
-        self.g = np.zeros(n)
-        self.count = 0.0
-        self.phi = 0.0
-        self._x = np.zeros(n)
-        self._xx = np.zeros((n, n))
-
-    @property
-    def s_pp(self) -> float:
-        return float(self.S[0, 0])
-
-    def advance(self, tau_prev: float, qd: float = 0.0) -> None:
-        """Step the regressors' chains by one tick (x = the new regressor row)."""
-        x = self._x
-        x[0] = self.phi = self._tau.step(tau_prev)
-        if self._v is not None and self._c is not None:
-            x[1] = self._v.step(-qd)
-            x[2] = self._c.step(-math.copysign(1.0, qd) if qd != 0.0 else 0.0)
-
-    def add(self, tau_prev: float, e: float, qd: float = 0.0) -> None:
-        self.advance(tau_prev, qd)
-        x = self._x
-        f = self.forget
-        self.S *= f
-        self.S += np.outer(x, x, out=self._xx)
-        self.g *= f
-        self.g += e * x
-        self.count = f * self.count + 1.0
-
-    def coefficients(self) -> NDArray[np.float64]:
-        """(s − 1[, d, c]) of the fit (the friction ones ridge-regularised)."""
-        if not self.friction:
-            return np.array([self.g[0] / self.S[0, 0]]) if self.S[0, 0] > 0 else np.zeros(1)
-        ridge = np.diag([0.0, *(0.09 * self.count / s**2 for s in FRICTION_PRIOR)])
-        try:
-            return np.asarray(np.linalg.solve(self.S + ridge + 1e-12 * np.eye(3), self.g))
-        except np.linalg.LinAlgError:
-            return np.zeros(3)
-
-    def scale(self, min_excitation: float) -> float | None:
-        """ŝ, or None while Σ φ² < ``min_excitation`` (N² m²)."""
-        if self.S[0, 0] < min_excitation:
-            return None
-        return 1.0 + float(self.coefficients()[0])
-
-
 class FaultIsolator:
     """Per-joint detection and isolation (module docstring) at control period ``dt`` (s)."""
 
@@ -271,8 +171,7 @@ class FaultIsolator:
         self._probe_amp = s.probe_fraction * robot.tau_max
         self._baseline_rate = min(1.0, self.dt / s.baseline_time) if s.baseline_time > 0 else 1.0
         self._forget = math.exp(-self.dt / s.recovery_time) if s.recovery_time > 0 else 0.0
-        self._impulse: Array | None = None
-        self._impulse_states = np.zeros((0, 0))
+        self._response: ChainResponse | None = None
         self.reset()
 
     def reset(self) -> None:
@@ -295,8 +194,8 @@ class FaultIsolator:
         self._q_hist = np.zeros((n, k))
         self._qd_hist = np.zeros((n, k))
         self._n = 0  # ticks seen
-        self._fits: dict[int, _Fit] = {}
-        self._probe_fits: dict[int, _Fit] = {}
+        self._fits: dict[int, ScaleFit] = {}
+        self._probe_fits: dict[int, ScaleFit] = {}
         self._since: dict[int, int] = {}  # tick of the last mode change
         self._announced_scale = np.ones(k)
         self._onset = np.zeros(k, dtype=int)  # tick k₀ at which the fault began
@@ -304,7 +203,7 @@ class FaultIsolator:
         self.actuation = JointSelection(k, ())
         self._t = 0.0
 
-    def _chain_args(self) -> tuple[float, float, int, float, bool]:
+    def _chain_args(self) -> ChainArgs:
         return (
             self._a,
             self._b,
@@ -313,8 +212,8 @@ class FaultIsolator:
             self.differenced,
         )
 
-    def _new_fit(self, forget: float = 1.0, friction: bool = True) -> _Fit:
-        return _Fit(self._chain_args(), forget, friction)
+    def _new_fit(self, forget: float = 1.0, friction: bool = True) -> ScaleFit:
+        return ScaleFit(self._chain_args(), forget, friction)
 
     @property
     def threshold_floor_per_joint(self) -> Array:
@@ -419,22 +318,11 @@ class FaultIsolator:
                 self._follow(j, float(e[j]), float(tau_prev[j]), float(qd[j]))
         return self.actuation
 
-    def _impulse_matrix(self) -> Array:
-        """T (history × history), T[k, i] = h[k − i]: the residual chain's response at tick k
-        to a unit input at tick i, the chain at rest before i. The chain is linear and time-
-        invariant, so a regressor restarted at k₀ is φ = T u, with u zeroed before k₀."""
-        if self._impulse is None:
-            n = self.settings.history
-            chain = _Chain(*self._chain_args())
-            states = []
-            for i in range(n):
-                chain.step(1.0 if i == 0 else 0.0)
-                states.append(chain.state())
-            self._impulse_states = np.array(states)
-            h = self._impulse_states[:, -1]
-            lag = np.arange(n)[:, None] - np.arange(n)[None, :]
-            self._impulse = np.where(lag >= 0, h[np.clip(lag, 0, n - 1)], 0.0)
-        return self._impulse
+    def _chain_response(self) -> ChainResponse:
+        """The residual chain's impulse response over the history (built on first use)."""
+        if self._response is None:
+            self._response = ChainResponse(self._chain_args(), self.settings.history)
+        return self._response
 
     def _detect(self, j: int) -> None:
         """Fault at joint j: find the onset, fit ŝ from it, announce the joint free-swinging.
@@ -458,42 +346,11 @@ class FaultIsolator:
         start = self._n - back
         first = max(self._n - depth + 1, start - back)  # the scan may start before the onset
         rows = np.arange(first, self._n) % n_h
-        e = self._e_hist[rows, j]
-        tau = self._tau_hist[rows, j]
-        qd = self._qd_hist[rows, j]
-        span = len(rows)
         offsets = np.arange(start + max(1, back // 2) - first)  # k₀ − first per candidate
-        live = np.arange(span)[None, :] >= offsets[:, None]  # (candidates, span)
-        T = self._impulse_matrix()[:span, :span]
-        inputs = (tau, -qd, -np.sign(qd))  # of φ, of the viscous and the Coulomb regressor
-        X = [(live * u) @ T.T for u in inputs]
-        S = np.empty((len(offsets), 3, 3))
-        for a in range(3):
-            for b in range(a, 3):
-                S[:, a, b] = S[:, b, a] = np.einsum("cl,cl->c", X[a], X[b])
-        g = np.stack([x @ e for x in X], axis=-1)
-        count = (span - offsets).astype(float)
-        ridge = np.zeros_like(S)
-        for i, scale in enumerate(FRICTION_PRIOR, start=1):
-            ridge[:, i, i] = 0.09 * count / scale**2
-        ridge += 1e-12 * np.eye(3)
-        try:
-            c = np.linalg.solve(S + ridge, g[..., None])[..., 0]
-        except np.linalg.LinAlgError:
-            c = np.zeros_like(g)
-        sse = -2.0 * np.einsum("ci,ci->c", c, g) + np.einsum("ci,cij,cj->c", c, S, c)
-        best = int(np.argmin(sse))  # the first of equal scores: the earliest onset
-        k0 = first + int(offsets[best])
         fit = self._new_fit()
-        m = span - int(offsets[best])  # ticks from k₀ to now
-        response = self._impulse_states[:m][::-1].T  # chain state now per unit input at a tick
-        for chain, u in zip((fit._tau, fit._v, fit._c), inputs, strict=True):
-            if chain is not None:
-                chain.set_state(response @ u[span - m :])
-        fit.phi = float(X[0][best, -1])
-        fit.S[:] = S[best]
-        fit.g[:] = g[best]
-        fit.count = float(count[best])
+        k0 = first + self._chain_response().best_onset(
+            self._e_hist[rows, j], self._tau_hist[rows, j], self._qd_hist[rows, j], offsets, fit
+        )
         self._fits[j] = fit
         self._onset[j] = k0
         self._set(j, JointMode.PENDING)
