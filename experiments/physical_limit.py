@@ -46,8 +46,9 @@ from ftc_opt.app.campaign.episode import build_schedule, build_trajectory
 from ftc_opt.app.experiments import SCENARIOS, failed_joint_friction, give_preview
 from ftc_opt.app.methods import make_controller, symbolic_dynamics
 from ftc_opt.app.provenance import provenance
-from ftc_opt.campaign.distribution import PRESETS, Scenario, sample_scenario
+from ftc_opt.campaign.distribution import PRESETS, Scenario
 from ftc_opt.campaign.plant import JointSensor, build_plant
+from ftc_opt.campaign.sampling import sample_scenario
 from ftc_opt.control.base import Controller
 from ftc_opt.feasibility import LimitResult, physical_limit
 from ftc_opt.machine import machine_description

@@ -22,7 +22,8 @@ import numpy as np
 from ftc_opt import atomic
 from ftc_opt.app.campaign import episode as E
 from ftc_opt.app.provenance import provenance
-from ftc_opt.campaign.distribution import load_distribution, sample_scenarios
+from ftc_opt.campaign.distribution import load_distribution
+from ftc_opt.campaign.sampling import sample_scenarios
 from ftc_opt.detection import IsolationSettings, ObservedController
 from ftc_opt.machine import machine_description
 

@@ -28,8 +28,9 @@ from ftc_opt import atomic
 from ftc_opt.app.campaign.episode import build_schedule, build_trajectory, campaign_robot
 from ftc_opt.app.methods import symbolic_dynamics
 from ftc_opt.app.provenance import provenance
-from ftc_opt.campaign.distribution import PRESETS, sample_scenario
+from ftc_opt.campaign.distribution import PRESETS
 from ftc_opt.campaign.plant import JointSensor, build_plant
+from ftc_opt.campaign.sampling import sample_scenario
 from ftc_opt.control.hqp import HqpSettings, gfs_hqp
 from ftc_opt.indices import GfsIndex
 from ftc_opt.machine import machine_description

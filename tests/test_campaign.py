@@ -32,10 +32,9 @@ from ftc_opt.campaign.distribution import (
     Scenario,
     ScenarioDistribution,
     load_distribution,
-    sample_scenario,
-    sample_scenarios,
 )
 from ftc_opt.campaign.plant import JointSensor, build_plant
+from ftc_opt.campaign.sampling import sample_scenario, sample_scenarios
 from ftc_opt.errors import UnknownNameError
 from ftc_opt.model.robot import load_robot
 

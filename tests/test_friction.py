@@ -247,12 +247,8 @@ def test_campaign_presets_draw_failed_joint_friction_and_nothing_else_moves() ->
     import dataclasses
 
     from ftc_opt.app.campaign.episode import build_schedule
-    from ftc_opt.campaign.distribution import (
-        BACKDRIVE_DAMPING,
-        PRESETS,
-        Scenario,
-        sample_scenario,
-    )
+    from ftc_opt.campaign.distribution import BACKDRIVE_DAMPING, PRESETS, Scenario
+    from ftc_opt.campaign.sampling import sample_scenario
 
     r = load_robot("panda")
     std = PRESETS["standard"]

@@ -60,7 +60,7 @@ def test_the_graph_is_read_from_the_source() -> None:
     assert "ftc_opt.control.hqp.solver" in g["ftc_opt.control.hqp"]
     assert "ftc_opt.app.methods" in g["ftc_opt.app.campaign.episode"]  # the application does
     assert _is_application("ftc_opt.app.cli") and not _is_application("ftc_opt.apply")
-    assert "ftc_opt.model.robot" in g["ftc_opt.campaign.distribution"]
+    assert "ftc_opt.model.robot" in g["ftc_opt.campaign.sampling"]
 
 
 def test_library_modules_never_reach_the_application() -> None:
@@ -80,3 +80,18 @@ def test_library_modules_never_reach_the_application() -> None:
         if reached:
             bad[mod] = reached
     assert not bad, bad
+
+
+def test_modules_and_classes_stay_readable() -> None:
+    """No module of ftc_opt over ~600 lines and no class over ~300 (10 % slack)."""
+    long_modules, long_classes = {}, {}
+    for p in ROOT.rglob("*.py"):
+        src = p.read_text(encoding="utf-8")
+        if src.count("\n") > 660:
+            long_modules[_module_name(p)] = src.count("\n")
+        for node in ast.walk(ast.parse(src)):
+            if isinstance(node, ast.ClassDef) and node.end_lineno is not None:
+                size = node.end_lineno - node.lineno + 1
+                if size > 330:
+                    long_classes[f"{_module_name(p)}.{node.name}"] = size
+    assert not long_modules and not long_classes, (long_modules, long_classes)

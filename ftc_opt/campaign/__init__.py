@@ -2,6 +2,7 @@
 
 * :mod:`.distribution`: the scenario record (:class:`Scenario`), the distribution it is drawn
   from (:class:`ScenarioDistribution`), presets and TOML files.
+* :mod:`.sampling`: drawing scenarios from it, reproducibly (:func:`sample_scenarios`).
 * :mod:`.plant`: the plant the simulator runs (perturbed inertias, friction) and the sensor.
 
 Running the episodes (serially or on Ray) and summarising them is the application's
@@ -17,8 +18,8 @@ from .distribution import (
     ScenarioDistribution,
     SensorSpec,
     load_distribution,
-    sample_scenarios,
 )
+from .sampling import sample_scenarios
 
 __all__ = [
     "PRESETS",

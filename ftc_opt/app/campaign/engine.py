@@ -30,7 +30,8 @@ from pathlib import Path
 from typing import Any, Literal
 
 from ... import atomic
-from ...campaign.distribution import CampaignError, Scenario, ScenarioDistribution, sample_scenarios
+from ...campaign.distribution import CampaignError, Scenario, ScenarioDistribution
+from ...campaign.sampling import sample_scenarios
 from ...machine import machine_description
 from ..methods import all_methods, make_controller
 from ..provenance import provenance
