@@ -45,10 +45,11 @@ response, fitted as above with forgetting over ``recovery_time``, gives ŝ ≈ 0
 ŝ > ``recovery_scale``. A locked joint that moves again (released brake)
 is healthy again at once.
 
-After a recovery no joint is detected for ``recovery_grace`` s: the residual still carries the
-torque the failed actuator or the brake did not deliver, decaying through the observer's and the
-residual filter's lags (time constants 1/K_O and ``residual_time``), and the controller's command
-changes abruptly with the announced actuation.
+Optionally, no joint is detected for ``recovery_grace`` s after a recovery: the residual still
+carries the torque the failed actuator or the brake did not deliver, decaying through the
+observer's and the residual filter's lags (time constants 1/K_O and ``residual_time``), and the
+controller's command changes abruptly with the announced actuation. Off by default: 60 ms changed
+no false alarm on the tuning campaign and isolated two fewer free failures there.
 """
 
 from __future__ import annotations
@@ -121,7 +122,7 @@ class IsolationSettings:
     recovery_time: float = 0.2
     recovery_scale: float = 0.6
     recovery_ticks: int = 10
-    recovery_grace: float = 0.06
+    recovery_grace: float = 0.0
     history: int = 100
 
     def __post_init__(self) -> None:
