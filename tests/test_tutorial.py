@@ -52,3 +52,15 @@ def test_tutorial_blocks_run(tmp_path, monkeypatch):
             run_shell_block(code)
     assert (tmp_path / "results" / "campaigns" / "smoke" / "summary.json").is_file()
     print(f"tutorial ran in {time.perf_counter() - start:.1f} s")
+
+
+def test_readme_python_blocks_run(tmp_path, monkeypatch):
+    """README.md's python blocks run as written, in order, in one namespace."""
+    readme = TUTORIAL.parents[1] / "README.md"
+    code = [m.group(2) for m in FENCE.finditer(readme.read_text()) if m.group(1) == "python"]
+    assert len(code) >= 2
+    monkeypatch.chdir(tmp_path)
+    namespace: dict[str, object] = {}
+    for block in code:
+        exec(compile(block, str(readme), "exec"), namespace)
+    assert namespace["res"].completed  # type: ignore[attr-defined]
