@@ -16,16 +16,9 @@ import numpy as np
 
 from ..atomic import atomic_open
 from ..sim import EpisodeResult
+from .methods import COLOURS
 
-COLORS = {
-    "osf": "tab:gray",
-    "osf_damping": "tab:orange",
-    "osf_fs": "tab:green",
-    "osf_gfs": "tab:blue",
-    "osf_gfs_fd": "tab:cyan",
-    "hqp_gfs": "tab:red",
-    "mpc_gfs": "tab:purple",
-}
+COLORS = COLOURS  # the registry's (ftc_opt.app.methods)
 
 
 FAILURE_FIGURES = ("figure_tracking.png", "figure_error_torque.png")

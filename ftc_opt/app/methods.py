@@ -10,6 +10,7 @@
 ``osf_gfs_fd``  as ``osf_gfs`` with the paper's forward-difference gradient (Pinocchio, k + 1 evals)
 ``hqp_gfs``     :func:`~ftc_opt.control.hqp.gfs_hqp`: hand > GFS Gauss-Newton > damping
 ``mpc_gfs``     :class:`~ftc_opt.mpc.MpcController`: GfsMPC at 50 Hz over the 500 Hz HQP
+``mpc_gfs_1s``  as ``mpc_gfs`` with a 1 s horizon (N = 20, Δt = 0.05 s); by name only
 ============== ===============================================================================
 """
 
@@ -18,6 +19,7 @@ from __future__ import annotations
 import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 from ..control.base import Controller, TaskGains
 from ..control.hqp import HqpSettings, gfs_hqp
@@ -100,7 +102,9 @@ def _hqp_gfs(robot: RobotModel, anticipated: Sequence[str | int], g: MethodGains
     return gfs_hqp(robot, anticipated, g.hqp, gfs_index=index)
 
 
-def _mpc_gfs(robot: RobotModel, anticipated: Sequence[str | int], g: MethodGains) -> Controller:
+def _mpc(
+    robot: RobotModel, anticipated: Sequence[str | int], g: MethodGains, **kw: Any
+) -> Controller:
     from ..mpc import MpcController
 
     index = GfsIndex(robot, anticipated, dynamics=symbolic_dynamics(robot))
@@ -111,20 +115,57 @@ def _mpc_gfs(robot: RobotModel, anticipated: Sequence[str | int], g: MethodGains
         hqp_settings=g.hqp,
         gfs_index=index,
         dynamics=symbolic_dynamics(robot),
+        **kw,
     )
 
 
-METHODS: dict[str, Factory] = {
-    "osf": _osf,
-    "osf_damping": _osf_damping,
-    "osf_fs": _osf_fs,
-    "osf_gfs": _osf_gfs,
-    "hqp_gfs": _hqp_gfs,
-    "mpc_gfs": _mpc_gfs,
-}
-"""Methods run by the experiments by default. ``osf_gfs_fd`` (the paper's finite-difference
-gradient, same behaviour as ``osf_gfs`` up to O(ε)) is available by name."""
-EXTRA_METHODS: dict[str, Factory] = {"osf_gfs_fd": _osf_gfs_fd}
+def _mpc_gfs(robot: RobotModel, anticipated: Sequence[str | int], g: MethodGains) -> Controller:
+    return _mpc(robot, anticipated, g)
+
+
+def _mpc_gfs_1s(robot: RobotModel, anticipated: Sequence[str | int], g: MethodGains) -> Controller:
+    ctl = _mpc(robot, anticipated, g, N=20, dt=0.05)
+    ctl.name = "mpc_gfs_1s"
+    return ctl
+
+
+@dataclass(frozen=True)
+class Method:
+    """A named method: how to build it, its colour in figures, whether experiments run it by
+    default."""
+
+    name: str
+    factory: Factory
+    colour: str
+    default: bool = True
+
+
+REGISTRY: tuple[Method, ...] = (
+    Method("osf", _osf, "tab:gray"),
+    Method("osf_damping", _osf_damping, "tab:orange"),
+    Method("osf_fs", _osf_fs, "tab:green"),
+    Method("osf_gfs", _osf_gfs, "tab:blue"),
+    Method("hqp_gfs", _hqp_gfs, "tab:red"),
+    Method("mpc_gfs", _mpc_gfs, "tab:purple"),
+    # the paper's finite-difference gradient: osf_gfs up to O(ε)
+    Method("osf_gfs_fd", _osf_gfs_fd, "tab:cyan", default=False),
+    # mpc_gfs with a 1 s horizon (N = 20 steps of 0.05 s); the 0.5 s default won on the tuning
+    # campaign (results/tuning/mpc_campaign), this one holds the Panda's comparison failure
+    Method("mpc_gfs_1s", _mpc_gfs_1s, "tab:pink", default=False),
+)
+"""Every method: the only place a method's name, factory, colour and default membership live."""
+
+METHODS: dict[str, Factory] = {m.name: m.factory for m in REGISTRY if m.default}
+"""Methods run by the experiments by default."""
+EXTRA_METHODS: dict[str, Factory] = {m.name: m.factory for m in REGISTRY if not m.default}
+"""Methods available by name only."""
+COLOURS: dict[str, str] = {m.name: m.colour for m in REGISTRY}
+"""Figure colour of every method."""
+
+
+def registered_methods() -> list[str]:
+    """Every method, the ones run by default first."""
+    return [m.name for m in REGISTRY]
 
 
 def all_methods() -> list[str]:

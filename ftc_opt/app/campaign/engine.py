@@ -33,7 +33,7 @@ from ... import atomic
 from ...campaign.distribution import CampaignError, Scenario, ScenarioDistribution
 from ...campaign.sampling import sample_scenarios
 from ...machine import machine_description
-from ..methods import all_methods, make_controller
+from ..methods import make_controller, registered_methods
 from ..provenance import provenance
 from .episode import DETECTION_MODES, campaign_robot, run_campaign_episode
 
@@ -137,7 +137,7 @@ class CampaignProgress:
 
 def plan(dist: ScenarioDistribution) -> list[tuple[Scenario, str]]:
     """Every (scenario, method) pair of the campaign, in a fixed order."""
-    valid = all_methods()
+    valid = registered_methods()
     for m in dist.methods:
         if m not in valid:
             raise CampaignError(f"unknown method {m!r}; valid methods: {', '.join(valid)}")
