@@ -56,8 +56,9 @@ from ftc_opt.trajectories import CosineTravel
 package = Path(ftc_opt.__file__).resolve().parent
 assert "site-packages" in package.parts, f"ftc_opt imported from {package}, not the venv"
 assert (package / "py.typed").is_file(), "py.typed is missing from the wheel"
-assert {"panda", "humanoid_arm"} <= set(available_robots()), available_robots()
-for name in ("panda", "humanoid_arm"):
+shipped = {"panda", "humanoid_arm", "comanplus_arm"}
+assert set(available_robots()) == shipped, available_robots()
+for name in sorted(shipped):
     r = load_robot(name)
     assert r.nq == 7, (name, r.nq)
     print(f"{name}: {r.nq} joints, end effector {r.end_effector!r}, source {r.source}")
