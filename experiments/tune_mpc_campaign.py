@@ -17,23 +17,18 @@ survived count, halts by (cause, failure mode) and the median and slowest MPC ti
 
 from __future__ import annotations
 
-import argparse
-import json
 from collections import Counter
-from pathlib import Path
 from typing import Any
 
 import numpy as np
+from campaign_tuning import main
 
-from ftc_opt import atomic
 from ftc_opt.app.campaign.episode import build_schedule, build_trajectory, campaign_robot
 from ftc_opt.app.methods import gains_for, symbolic_dynamics
-from ftc_opt.app.provenance import provenance
 from ftc_opt.campaign.distribution import PRESETS
 from ftc_opt.campaign.plant import JointSensor, build_plant
 from ftc_opt.campaign.sampling import sample_scenario
 from ftc_opt.indices import GfsIndex
-from ftc_opt.machine import machine_description
 from ftc_opt.mpc import MpcController
 from ftc_opt.simulation import hand_position, run_episode
 
@@ -93,70 +88,5 @@ def run_candidate(name: str, robot_name: str, n: int) -> dict[str, Any]:
     }
 
 
-def choose(data: dict[str, Any], robots: list[str]) -> str | None:
-    """The rule of the module docstring, over candidates run on every robot."""
-    order = list(CANDIDATES)
-    full = [c for c in order if all(r in data.get(c, {}) for r in robots)]
-    if not full:
-        return None
-
-    def key(c: str) -> tuple[int, int, int]:
-        surv = sum(data[c][r]["survived"] for r in robots)
-        track = sum(
-            v for r in robots for k, v in data[c][r]["halts"].items() if k.startswith("tracking")
-        )
-        return (-surv, track, order.index(c))
-
-    return min(full, key=key)
-
-
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--n", type=int, default=40)
-    ap.add_argument("--robot", nargs="+", default=["humanoid_arm", "panda"])
-    ap.add_argument("--candidate", nargs="+", default=list(CANDIDATES), choices=list(CANDIDATES))
-    ap.add_argument("--out", type=Path, default=Path("results/tuning/mpc_campaign"))
-    args = ap.parse_args()
-    atomic.check_output_dir(args.out)
-    for robot in args.robot:
-        path = args.out / f"{robot}.json"
-        for cand in args.candidate:
-            entry = run_candidate(cand, robot, args.n)
-            print(cand, robot, entry, flush=True)
-            old = json.loads(path.read_text()) if path.exists() else {}
-            data = old.get("candidates", {})
-            data[cand] = entry
-            atomic.write_json(
-                path,
-                {
-                    "preset": "tuning",
-                    "robot": robot,
-                    "settings": {c: CANDIDATES[c] for c in data},
-                    "candidates": data,
-                    "machine": machine_description(),
-                    **provenance(),
-                },
-            )
-    per_robot = {
-        p.stem: json.loads(p.read_text())["candidates"]
-        for p in sorted(args.out.glob("*.json"))
-        if p.stem != "chosen"
-    }
-    merged: dict[str, Any] = {}
-    for robot, cands in per_robot.items():
-        for cand, entry in cands.items():
-            merged.setdefault(cand, {})[robot] = entry
-    atomic.write_json(
-        args.out / "chosen.json",
-        {
-            "rule": "most survived over every robot; then fewest tracking_error halts; then order",
-            "robots": sorted(per_robot),
-            "chosen": choose(merged, sorted(per_robot)),
-            "survived": {c: {r: e["survived"] for r, e in v.items()} for c, v in merged.items()},
-            **provenance(),
-        },
-    )
-
-
 if __name__ == "__main__":
-    main()
+    main(__doc__, CANDIDATES, run_candidate, "results/tuning/mpc_campaign", dict)
