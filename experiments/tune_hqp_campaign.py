@@ -58,6 +58,15 @@ CANDIDATES: dict[str, HqpSettings] = {
     ),
     "posture_100": HqpSettings(posture_gain=100.0, damping=20.0),
     "posture_100_preview_0.2": HqpSettings(posture_gain=100.0, damping=20.0, preview_time=0.2),
+    # SelfMotionSpeedLimit: how fast the self-motion may move a joint that may fail (anticipated,
+    # failed or degraded) and any other joint (a second failure can strike any joint)
+    "anticipated_1": HqpSettings(anticipated_speed=1.0),
+    "anticipated_1_self_2": HqpSettings(anticipated_speed=1.0, self_motion_speed=2.0),
+    "anticipated_1.5_self_2.5": HqpSettings(anticipated_speed=1.5, self_motion_speed=2.5),
+    "anticipated_0.5_self_1.5": HqpSettings(anticipated_speed=0.5, self_motion_speed=1.5),
+    "anticipated_1_self_2_alpha_0.5": HqpSettings(
+        anticipated_speed=1.0, self_motion_speed=2.0, gfs_reduction=0.5
+    ),
 }
 
 

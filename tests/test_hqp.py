@@ -30,6 +30,7 @@ from ftc_opt.control.hqp import (
     JointLimit,
     JointTrajectoryTask,
     PassiveJointDampingTask,
+    SelfMotionSpeedLimit,
     TaskTerms,
     TickContext,
     gfs_hqp,
@@ -662,6 +663,82 @@ def test_joint_limit_box_is_the_bounds_formula(shipped: str) -> None:
         args = (q, qd, r.q_min, r.q_max, r.v_max, a, DT)
         np.testing.assert_allclose((lb, ub), joint_limit_acceleration_bounds(*args, MARGIN))
         np.testing.assert_allclose((lo, hi), joint_limit_acceleration_bounds(*args, 0.25))
+
+
+class _Qd:
+    """The only part of a state SelfMotionSpeedLimit reads."""
+
+    def __init__(self, qd: np.ndarray) -> None:
+        self.qd = qd
+
+
+def test_self_motion_speed_box_keeps_the_next_speed_within_its_bound() -> None:
+    """Brute force over 2000 velocities: any q̈ in the box gives |q̇ + q̈ Δt| ≤ v when |q̇| ≤ v,
+    and makes a faster joint slow down by at least min(a_dec, (|q̇| − v)/Δt); anticipated and
+    degraded joints get the failure speed, locked ones no box, the task level none."""
+    r = robot("panda")
+    v, v_f, a_dec = 2.0, 0.5, 20.0
+    lim = SelfMotionSpeedLimit(r, v, anticipated=(2,), failure_speed=v_f, dt=DT, deceleration=a_dec)
+    rng = np.random.default_rng(3)
+    scale = tuple(0.4 if i == 5 else 1.0 for i in range(K))
+    act = JointSelection(K, (0, 1), locked=(1,), scale=scale)
+    bound = np.array([v, v, v_f, v, v, v_f, v])
+    bound[0] = v_f  # failed free-swinging
+    for _ in range(2000):
+        qd = rng.uniform(-3.0, 3.0, K) * bound
+        c = TickContext(_Qd(qd), np.zeros(3), act, 0.0)  # type: ignore[arg-type]
+        lo0, hi0 = lim.bounds(c)
+        assert np.all(np.isneginf(lo0)) and np.all(np.isposinf(hi0))
+        lb, ub = lim.lower_level_bounds(c)
+        assert np.isneginf(lb[1]) and np.isposinf(ub[1])  # locked
+        for i in (0, 2, 3, 4, 5, 6):
+            assert lb[i] <= ub[i]
+            for a in np.linspace(lb[i], ub[i], 7):
+                nxt = qd[i] + a * DT
+                if abs(qd[i]) <= bound[i]:
+                    assert abs(nxt) <= bound[i] + 1e-12
+                else:  # too fast: never faster
+                    assert abs(nxt) <= abs(qd[i]) + 1e-12
+                    assert np.sign(nxt) == np.sign(qd[i]) or abs(nxt) <= bound[i] + 1e-12
+            if abs(qd[i]) <= bound[i]:  # the box is the whole admissible set, not a part
+                assert qd[i] + ub[i] * DT == pytest.approx(bound[i])
+                assert qd[i] + lb[i] * DT == pytest.approx(-bound[i])
+            else:
+                edge = ub[i] if qd[i] > 0 else lb[i]
+                assert abs(edge) == pytest.approx(min(a_dec, (abs(qd[i]) - bound[i]) / DT))
+    with pytest.raises(ShapeError):
+        SelfMotionSpeedLimit(r, 0.0)
+    with pytest.raises(ShapeError):
+        SelfMotionSpeedLimit(r, [1.0, 2.0])
+    with pytest.raises(ShapeError):
+        SelfMotionSpeedLimit(r, 1.0, anticipated=(9,))
+
+
+def test_the_speed_limit_binds_the_self_motion_and_not_the_task(shipped: str) -> None:
+    """hand > a fast joint plan, within SelfMotionSpeedLimit: the hand rows equal those of the
+    hand level alone, and every joint ends inside the speed box widened to contain the hand
+    level's own solution (the solver's rule); the box binds on some joint in every state."""
+    r = robot(shipped)
+    st = RobotState(r)
+    v, v_f = 1.0, 0.3
+    # a long step (50 ms): the box (of order v/Δt) binds before the torque limits do
+    lim = SelfMotionSpeedLimit(r, v, anticipated=(3,), failure_speed=v_f, dt=0.05)
+    plan = JointTrajectoryTask(K, stiffness=1e-9, damping=1.0, torque_reg=0.0)
+    hqp = HierarchicalQP(r, [[HandTask()], [plan]], [lim])
+    alone = HierarchicalQP(r, [[HandTask()]], [])
+    act = JointSelection.full(K)
+    rng = np.random.default_rng(11)
+    for q, _, xdd in random_states(shipped, 6, seed=17):
+        qd = rng.uniform(-0.5, 0.5, K) * np.where(np.arange(K) == 3, v_f, v)
+        st.update(q, qd)
+        plan.set_target(q, qd + rng.choice([-50.0, 50.0], K), np.zeros(K))
+        res, top = hqp.solve(st, xdd, act), alone.solve(st, xdd, act)
+        assert res.found and top.found
+        np.testing.assert_allclose(st.J @ res.qdd, st.J @ top.qdd, atol=1e-6)
+        lb, ub = lim.lower_level_bounds(ctx(st, xdd, act))
+        lo, hi = np.minimum(lb, top.qdd), np.maximum(ub, top.qdd)
+        assert np.all(res.qdd >= lo - 1e-4) and np.all(res.qdd <= hi + 1e-4)
+        assert np.any(np.isclose(res.qdd, lb, atol=1e-3) | np.isclose(res.qdd, ub, atol=1e-3))
 
 
 def test_trajectory_and_passive_tasks_follow_their_laws() -> None:

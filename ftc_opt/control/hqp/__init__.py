@@ -12,12 +12,13 @@ from __future__ import annotations
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
+import numpy as np
 from numpy.typing import ArrayLike
 
 from ...indices import GfsIndex
 from ...model.robot import RobotModel
 from ..base import TaskGains
-from .limits import JointLimit, Limit, joint_limit_acceleration_bounds
+from .limits import JointLimit, Limit, SelfMotionSpeedLimit, joint_limit_acceleration_bounds
 from .solver import HierarchicalQP, HqpResult, HqpStatus, LevelResult
 from .tasks import (
     FailedJointTask,
@@ -45,6 +46,7 @@ __all__ = [
     "LevelResult",
     "Limit",
     "PassiveJointDampingTask",
+    "SelfMotionSpeedLimit",
     "Task",
     "TaskTerms",
     "TickContext",
@@ -85,6 +87,8 @@ class HqpSettings:
     failed_joint_speed: float = 2.5  # speed those bounds keep the failed joints under, rad/s
     failed_joint_brake: float = 5.0  # deceleration those bounds assume, rad/s²
     failed_joint_box: bool = True  # False: no hard limit box on failed joints (steer instead)
+    self_motion_speed: float = float("inf")  # v of SelfMotionSpeedLimit on every joint, rad/s
+    anticipated_speed: float = float("inf")  # its bound on anticipated and failed joints, rad/s
 
 
 def gfs_hqp(
@@ -141,6 +145,18 @@ def gfs_hqp(
         levels.append(
             [JointDampingTask(robot.nq, s.damping, s.posture_gain, s.torque_regularisation)]
         )
-    ctrl = HierarchicalQP(robot, levels, [limit], gains=s.task, backend=backend, name="hqp_gfs")
+    limits: list[Limit] = [limit]
+    if np.isfinite(s.self_motion_speed) or np.isfinite(s.anticipated_speed):
+        limits.append(
+            SelfMotionSpeedLimit(
+                robot,
+                s.self_motion_speed,
+                index.selection.failed,
+                s.anticipated_speed,
+                s.limit_dt,
+                s.brake_acceleration,
+            )
+        )
+    ctrl = HierarchicalQP(robot, levels, limits, gains=s.task, backend=backend, name="hqp_gfs")
     ctrl.anticipated = index.selection
     return ctrl

@@ -6,19 +6,24 @@ the task may go); the solver intersects the boxes of every limit and, below the 
 widens them just enough to contain the first level's solution so that its optimum stays
 feasible. Torque limits and the zero torque of failed joints are not limits of this kind: the
 solver builds them in (``HierarchicalQP.torque_scale``).
+
+Limits here: :class:`JointLimit` (position and velocity limits as viable acceleration bounds) and
+:class:`SelfMotionSpeedLimit` (how fast the levels below the task may move each joint).
 """
 
 from __future__ import annotations
 
 import hashlib
 from abc import ABC, abstractmethod
+from collections.abc import Iterable
 from typing import Any
 
 import casadi as ca
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from ...compiled import FastFunction
+from ...errors import ShapeError
 from ...model.robot import RobotModel
 from .tasks import TickContext
 
@@ -197,3 +202,83 @@ class JointLimit(Limit):
         lo[:], hi[:] = lb, ub
         lo[list(F)], hi[list(F)] = -np.inf, np.inf
         return lo, hi
+
+
+class SelfMotionSpeedLimit(Limit):
+    """Speed limits on the self-motion: the levels below the first keep |q̇_j + q̈_j Δt| ≤ v_j.
+
+    A joint that fails free-swinging keeps the velocity it had and can then be braked only through
+    the inertial coupling, so the null-space motion (the GFS level's posture change above all)
+    must not drive a joint that may fail to a speed it could not lose. ``speed`` (rad/s, one
+    value or one per joint; ``inf`` for none) bounds every joint; the ``anticipated`` joints and
+    the currently failed (free) and degraded (torque scale < 1) ones get the lower
+    ``failure_speed``. A joint already
+    faster than its bound (the task level may move it so) must slow down by at least
+    min(a_dec, (|q̇_j| − v_j)/Δt), with a_dec = ``deceleration`` (rad/s²), rather than reach its
+    bound within one step:
+
+        ub_j = max((v_j − q̇_j)/Δt, −a_dec),   lb_j = min((−v_j − q̇_j)/Δt, a_dec).
+
+    The first level is not bounded (its box is ±∞): the task keeps its priority, and the solver
+    widens the lower levels' box to contain its solution. Locked joints get no box (their q̈ = 0
+    is an equality of the solver).
+    """
+
+    name = "self_motion_speed"
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        speed: float | ArrayLike = np.inf,
+        anticipated: Iterable[int] = (),
+        failure_speed: float = np.inf,
+        dt: float = 0.002,
+        deceleration: float = 20.0,
+    ) -> None:
+        k = robot.nq
+        v = np.array(np.broadcast_to(speed, (k,)) if np.ndim(speed) == 0 else speed, dtype=float)
+        if v.shape != (k,):
+            raise ShapeError(f"self-motion speed must be one value or {k} values, got {v.shape}")
+        self.anticipated = tuple(int(i) for i in anticipated)
+        for name, value in (("speed", v), ("failure_speed", np.array([failure_speed]))):
+            if np.any(np.isnan(value)) or np.any(value <= 0.0):
+                raise ShapeError(f"self-motion {name} must be > 0 rad/s (inf: none), got {value}")
+        if not np.isfinite(dt) or dt <= 0.0 or not np.isfinite(deceleration) or deceleration <= 0:
+            raise ShapeError(
+                f"dt and deceleration must be finite and > 0, got dt={dt}, "
+                f"deceleration={deceleration}"
+            )
+        if any(not 0 <= i < k for i in self.anticipated):
+            raise ShapeError(f"anticipated joints {self.anticipated} out of range 0..{k - 1}")
+        self.speed = v.astype(float)
+        self.failure_speed = float(failure_speed)
+        self.dt = float(dt)
+        self.deceleration = float(deceleration)
+        self._v = self.speed.copy()
+        self._v[list(self.anticipated)] = np.minimum(self._v[list(self.anticipated)], failure_speed)
+        self._v_now = self._v.copy()
+        self._inf = (np.full(k, -np.inf), np.full(k, np.inf))
+        self._lb, self._ub = np.zeros(k), np.zeros(k)
+
+    def bounds(self, ctx: TickContext) -> tuple[Array, Array]:
+        return self._inf
+
+    def lower_level_bounds(self, ctx: TickContext) -> tuple[Array, Array] | None:
+        act = ctx.actuation
+        v = self._v
+        if act.failed or act.scale:
+            v = self._v_now
+            v[:] = self._v
+            if act.failed:
+                v[list(act.failed)] = np.minimum(v[list(act.failed)], self.failure_speed)
+            if act.scale:
+                weak = act.torque_scale < 1.0
+                v[weak] = np.minimum(v[weak], self.failure_speed)
+        qd = ctx.state.qd
+        inv_dt = 1.0 / self.dt
+        np.maximum((v - qd) * inv_dt, -self.deceleration, out=self._ub)
+        np.minimum((-v - qd) * inv_dt, self.deceleration, out=self._lb)
+        if act.locked:
+            self._lb[list(act.locked)] = -np.inf
+            self._ub[list(act.locked)] = np.inf
+        return self._lb, self._ub
