@@ -50,7 +50,8 @@ SETTINGS = HqpSettings()
 # The levels below the task use a wider margin, "widened where needed to contain the task
 # level's solution": that box depends on which of the (many) level-1 minimisers the solver
 # returned, so the exact lexicographic comparison switches it off.
-LEX = HqpSettings(self_motion_margin=SETTINGS.limit_margin)
+# The reference has no self-motion speed limit either (SelfMotionSpeedLimit has its own tests).
+LEX = HqpSettings(self_motion_margin=SETTINGS.limit_margin, anticipated_speed=float("inf"))
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 TOL_PROX = 5e-5
 """Residual tolerance of a proxsuite level against the exact reference: its absolute tolerance

@@ -60,9 +60,10 @@ class HqpSettings:
     """Parameters of :func:`gfs_hqp` (units in comments).
 
     The defaults were chosen once, for both robots, on the ``tuning`` fault campaign by the rule
-    of ``experiments/tune_hqp_campaign.py`` (results/tuning/hqp_campaign/chosen.json: only the
-    preview time moved, from 0.35 s to 0.2 s, and within the noise of 40 episodes); results
-    are reported on the ``standard`` campaign, which has its own seed.
+    of ``experiments/tune_hqp_campaign.py`` (results/tuning/hqp_campaign/chosen.json: the
+    preview time, 0.2 s; results/tuning/hqp_campaign_speed/chosen.json: the self-motion keeps
+    the anticipated, failed and degraded joints under 1 rad/s, :class:`SelfMotionSpeedLimit`);
+    results are reported on the ``standard`` campaign, which has its own seed.
     """
 
     task: TaskGains = field(default_factory=TaskGains)
@@ -88,7 +89,7 @@ class HqpSettings:
     failed_joint_brake: float = 5.0  # deceleration those bounds assume, rad/s²
     failed_joint_box: bool = True  # False: no hard limit box on failed joints (steer instead)
     self_motion_speed: float = float("inf")  # v of SelfMotionSpeedLimit on every joint, rad/s
-    anticipated_speed: float = float("inf")  # its bound on anticipated and failed joints, rad/s
+    anticipated_speed: float = 1.0  # its bound on anticipated, failed and degraded joints, rad/s
 
 
 def gfs_hqp(
