@@ -18,7 +18,9 @@ from ftc_opt.campaign.distribution import PlantSpec
 from ftc_opt.campaign.plant import build_plant
 from ftc_opt.control.hqp import gfs_hqp
 from ftc_opt.control.osf import OsfController
+from ftc_opt.control.base import Controller
 from ftc_opt.detection import (
+    TORQUE_SENSOR_NOISE,
     EncoderSensor,
     IsolationSettings,
     JointMode,
@@ -97,10 +99,15 @@ def test_encoder_velocity_is_the_filtered_difference() -> None:
 
 
 def _episode(
-    events: tuple[FailureEvent, ...], duration: float = 1.2, moving: bool = False, **kw: object
+    events: tuple[FailureEvent, ...],
+    duration: float = 1.2,
+    moving: bool = False,
+    sensing: SensorModel | None = None,
+    **kw: object,
 ):
     r = robot(ROBOT)
-    ctl = ObservedController(make_controller(r, "osf_damping", []), sensor=SensorModel())
+    sensing = sensing or SensorModel()
+    ctl = ObservedController(make_controller(r, "osf_damping", []), sensor=sensing)
     x0 = hand_position(r, r.home)
     traj = Circle(x0, 0.05, 2.0, (1.0, 0.0, 0.0), (0.0, 0.0, 1.0)) if moving else Regulation(x0)
     res = run_episode(
@@ -109,7 +116,7 @@ def _episode(
         traj,
         FailureSchedule(r, events),
         duration,
-        sensor=EncoderSensor(),
+        sensor=EncoderSensor(sensing),
         progress=False,
         **kw,  # type: ignore[arg-type]
     )
@@ -189,6 +196,163 @@ def test_no_false_alarm_with_model_error_and_sensor_noise() -> None:
     )
     assert res.completed
     assert ctl.isolator.decisions == []
+
+
+# ---------------------------------------------------------------------- joint torque sensors
+TORQUE_SENSING = SensorModel(torque_noise=TORQUE_SENSOR_NOISE, seed=2)
+
+
+class _GravityHold(Controller):
+    """τ = g(q) from Pinocchio on every joint but ``zero`` (0 there); records the measured torque
+    and the command of every tick."""
+
+    def __init__(self, r, zero: int, after: float) -> None:  # type: ignore[no-untyped-def]
+        super().__init__(r)
+        self.zero, self.after = zero, after
+        self.measured: list[np.ndarray] = []
+        self.commands: list[np.ndarray] = []
+        self._data = r.model.createData()
+
+    def compute(self, st, ref, actuation, t):  # type: ignore[no-untyped-def]
+        assert st.tau_measured is not None
+        self.measured.append(st.tau_measured.copy())
+        tau = pin.computeGeneralizedGravity(self.robot.model, self._data, st.q).copy()
+        if t >= self.after:
+            tau[self.zero] = 0.0
+        self.commands.append(tau.copy())
+        return tau
+
+
+def _gravity_hold(events: tuple[FailureEvent, ...], cut: float = np.inf):  # type: ignore[no-untyped-def]
+    r = robot(ROBOT)
+    ctl = _GravityHold(r, zero=3, after=cut)
+    res = run_episode(
+        r,
+        ctl,
+        Regulation(hand_position(r, r.home)),
+        FailureSchedule(r, events),
+        0.4,
+        sensor=EncoderSensor(SensorModel(torque_noise=0.0)),
+        progress=False,
+    )
+    assert res.completed
+    return r, res, np.array(ctl.measured), np.array(ctl.commands)
+
+
+def test_torque_sensors_read_the_drive_torque_and_the_brake() -> None:
+    """Noise-free torque sensors read the previous command (healthy), s × it (degraded), and on a
+    locked joint whose command is cut the brake's torque, which for the arm at rest under
+    gravity compensation is that joint's gravity torque (Pinocchio's)."""
+    k_fail = int(round(0.1 * 500)) + 1  # the first tick whose previous period was all failed
+    _, _, meas, cmd = _gravity_hold((FailureEvent("shoulder_roll", 0.1, None, "degraded", 0.5),))
+    others = [0, 2, 3, 4, 5, 6]
+    np.testing.assert_allclose(meas[1:k_fail, 1], cmd[: k_fail - 1, 1], atol=1e-9)
+    np.testing.assert_allclose(meas[k_fail:, 1], 0.5 * cmd[k_fail - 1 : -1, 1], atol=1e-9)
+    np.testing.assert_allclose(meas[1:, others], cmd[:-1, others], atol=1e-9)
+    r, res, meas, cmd = _gravity_hold((FailureEvent("elbow_pitch", 0.1, None, "locked"),), 0.2)
+    assert np.abs(res.qd).max() < 1e-3  # at rest throughout, to the hold's zero-order hold
+    late = slice(int(0.25 * 500), None)  # the command at the locked joint cut since 0.2 s
+    g = np.array([_gravity(r, q)[3] for q in res.q[late]])
+    assert np.abs(g).min() > 1.0  # the brake carries a real load
+    np.testing.assert_allclose(meas[late, 3], g, rtol=1e-3)
+    np.testing.assert_allclose(cmd[late, 3], 0.0)
+
+
+def test_torque_sensor_noise_is_its_own_stream() -> None:
+    q = np.linspace(-1.0, 1.0, 7)
+    plain, both = (
+        EncoderSensor(SensorModel(q_noise=1e-4)),
+        EncoderSensor(SensorModel(q_noise=1e-4, torque_noise=0.05)),
+    )
+    a, b, qd, tau = np.zeros(7), np.zeros(7), np.zeros(7), np.zeros(7)
+    reads = []
+    for _ in range(2000):
+        plain.measure(q, q, a, qd)
+        both.measure(q, q, b, qd)
+        both.measure_torque(np.ones(7), tau)
+        np.testing.assert_array_equal(a, b)
+        reads.append(tau.copy())
+    w = np.array(reads) - 1.0
+    assert abs(w.std() - 0.05) < 0.003 and abs(w.mean()) < 0.003
+    assert not plain.measures_torque and both.measures_torque
+    with pytest.raises(DetectionConfigError, match="torque_noise"):
+        SensorModel(torque_noise=-0.1)
+
+
+def test_torque_sensing_isolates_each_mode_within_a_few_ticks() -> None:
+    """With torque sensors: a free elbow within 10 ms, a degraded one with its scale within 0.05
+    by 50 ms after the failure, a locked one in motion, and nothing else announced."""
+    ctl, _ = _episode(
+        (FailureEvent("elbow_pitch", 0.3, None, "free"),), 0.4, sensing=TORQUE_SENSING
+    )
+    free = [t for t, m, _ in _modes(ctl, 3) if m is JointMode.FREE]
+    assert [d.joint for d in ctl.isolator.decisions] == [3] * len(ctl.isolator.decisions)
+    assert free and 0.3 < free[0] < 0.31
+    ctl, _ = _episode(
+        (FailureEvent("elbow_pitch", 0.3, None, "degraded", 0.3),), 0.4, sensing=TORQUE_SENSING
+    )
+    at = [(t, sc) for t, m, sc in _modes(ctl, 3) if m is JointMode.DEGRADED and t <= 0.35]
+    assert at and abs(at[-1][1] - 0.3) < 0.05, _modes(ctl, 3)
+    assert all(d.joint == 3 for d in ctl.isolator.decisions)
+    ctl, res = _episode(
+        (FailureEvent("elbow_pitch", 1.5, None, "locked"),), 2.0, True, sensing=TORQUE_SENSING
+    )
+    modes = _modes(ctl, 3)
+    assert modes and modes[-1][1] is JointMode.LOCKED and modes[-1][0] < 1.54, modes
+    assert all(d.joint == 3 for d in ctl.isolator.decisions)
+    assert res.completed
+
+
+def test_torque_sensing_gives_no_false_alarm_with_model_error() -> None:
+    """Plant masses, inertias, damping and friction off the controller's model, encoder and
+    torque-sensor noise: no joint announced over 2 s of motion."""
+    r = robot(ROBOT)
+    rng = np.random.default_rng(4)
+    bodies = tuple(
+        mujoco.mj_id2name(r.mj_model, mujoco.mjtObj.mjOBJ_BODY, i)
+        for i in range(1, r.mj_model.nbody)
+    )
+    n = len(bodies)
+    spec = PlantSpec(
+        bodies=bodies,
+        mass_scale=tuple(rng.uniform(0.9, 1.1, n)),
+        inertia_scale=tuple(tuple(rng.uniform(0.9, 1.1, 3)) for _ in range(n)),
+        com_offset=tuple(tuple(rng.uniform(-0.01, 0.01, 3)) for _ in range(n)),
+        extra_damping=tuple(rng.uniform(0.0, 0.5, r.nq)),
+        frictionloss=tuple(rng.uniform(0.0, 0.3, r.nq)),
+    )
+    sensing = SensorModel(q_noise=2e-5, q_quantum=2.4e-5, seed=6, torque_noise=TORQUE_SENSOR_NOISE)
+    ctl = ObservedController(make_controller(r, "osf_damping", []), sensor=sensing)
+    assert ctl.torque_sensing and ctl.observer is None
+    x0 = hand_position(r, r.home)
+    res = run_episode(
+        r,
+        ctl,
+        Circle(x0, 0.05, 2.5, (1.0, 0.0, 0.0), (0.0, 0.0, 1.0)),
+        None,
+        2.0,
+        plant=build_plant(r, spec),
+        sensor=EncoderSensor(sensing),
+        progress=False,
+    )
+    assert res.completed
+    assert ctl.isolator.decisions == []
+
+
+def test_torque_sensing_without_a_torque_reading_halts_with_the_reason() -> None:
+    r = robot(ROBOT)
+    ctl = ObservedController(make_controller(r, "osf_damping", []), sensor=TORQUE_SENSING)
+    res = run_episode(
+        r,
+        ctl,
+        Regulation(hand_position(r, r.home)),
+        None,
+        0.1,
+        sensor=EncoderSensor(SensorModel()),
+        progress=False,
+    )
+    assert res.halt is not None and res.halt["cause"] == "controller_error"
+    assert "tau_measured" in str(res.halt)
 
 
 def test_onset_scan_equals_the_brute_force_scan() -> None:

@@ -293,10 +293,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--engine", choices=["ray", "serial"], default="ray")
     p.add_argument(
         "--detection",
-        choices=["oracle", "observer"],
+        choices=["oracle", "observer", "observer_torque"],
         default="oracle",
         help="oracle: controllers are told each failure; observer: they detect it "
-        "(results in campaigns/NAME_observer)",
+        "(results in campaigns/NAME_observer); observer_torque: they detect it with joint "
+        "torque sensors too (campaigns/NAME_observer_torque)",
     )
     p.add_argument("--methods", default=None, help="comma-separated subset of the methods")
     p.add_argument("--workers", type=int, default=None, help="Ray workers (default: all CPUs)")

@@ -13,12 +13,20 @@
 """
 
 from .controller import ObservedController
-from .isolation import Decision, FaultIsolator, IsolationSettings, JointMode
+from .isolation import (
+    TORQUE_SENSOR_ISOLATION,
+    Decision,
+    FaultIsolator,
+    IsolationSettings,
+    JointMode,
+)
 from .observer import MomentumObserver
-from .sensing import ENCODER_19_BIT, EncoderSensor, SensorModel
+from .sensing import ENCODER_19_BIT, TORQUE_SENSOR_NOISE, EncoderSensor, SensorModel
 
 __all__ = [
     "ENCODER_19_BIT",
+    "TORQUE_SENSOR_ISOLATION",
+    "TORQUE_SENSOR_NOISE",
     "Decision",
     "EncoderSensor",
     "FaultIsolator",

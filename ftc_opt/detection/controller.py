@@ -9,6 +9,11 @@ command is clipped to ±τ_max (what the actuators receive), which is the torque
 given at the next tick. The joints the wrapped controller anticipates (its GFS) are its own, as
 with the oracle. ``sensor``: the :class:`~.sensing.SensorModel` of the encoders the state comes
 from, whose velocity lag the observer then matches (None: exact velocities).
+
+When that model has joint torque sensors, no observer runs: the isolator reads the mismatch
+m = τ̃ − τ between the state's measured torque (``RobotState.tau_measured``, which the episode
+runner fills from the sensor) and the previous command, with the settings
+:data:`~.isolation.TORQUE_SENSOR_ISOLATION` unless others are given.
 """
 
 from __future__ import annotations
@@ -19,10 +24,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..control.base import Controller
+from ..errors import DetectionConfigError
 from ..model.selection import JointSelection
 from ..model.state import RobotState
 from ..trajectories import TaskReference
-from .isolation import FaultIsolator, IsolationSettings
+from .isolation import TORQUE_SENSOR_ISOLATION, FaultIsolator, IsolationSettings
 from .observer import MomentumObserver
 from .sensing import SensorModel
 
@@ -42,11 +48,20 @@ class ObservedController(Controller):
         self.name = inner.name
         self.anticipated = inner.anticipated
         dt = 1.0 / float(control_rate)
-        self.settings = settings or IsolationSettings()
-        alpha, diff = (0.0, False) if sensor is None else (sensor.velocity_alpha, True)
-        self.observer = MomentumObserver(inner.robot, self.settings.observer_gain, dt, alpha, diff)
-        self.isolator = FaultIsolator(inner.robot, self.settings, dt, alpha, diff)
+        self.torque_sensing = sensor is not None and sensor.torque_sensors
+        """Whether the isolator reads the torque sensors' mismatch instead of the observer."""
+        self.observer: MomentumObserver | None = None
+        if self.torque_sensing:
+            self.settings = settings or TORQUE_SENSOR_ISOLATION
+            self.isolator = FaultIsolator(inner.robot, self.settings, dt, residual_gain=1.0)
+        else:
+            self.settings = settings or IsolationSettings()
+            alpha, diff = (0.0, False) if sensor is None else (sensor.velocity_alpha, True)
+            gain = self.settings.observer_gain
+            self.observer = MomentumObserver(inner.robot, gain, dt, alpha, diff)
+            self.isolator = FaultIsolator(inner.robot, self.settings, dt, alpha, diff)
         self._tau_prev = np.zeros(self.k)
+        self._mismatch = np.zeros(self.k)
         self._tau_max = inner.robot.tau_max
 
     def set_trajectory(self, trajectory: Any) -> None:
@@ -58,7 +73,8 @@ class ObservedController(Controller):
     def reset(self, q0: NDArray[np.float64]) -> None:
         super().reset(q0)
         self.inner.reset(q0)
-        self.observer.reset()
+        if self.observer is not None:
+            self.observer.reset()
         self.isolator.reset()
         self._tau_prev[:] = 0.0
 
@@ -76,8 +92,19 @@ class ObservedController(Controller):
         self, st: RobotState, ref: TaskReference, actuation: JointSelection, t: float
     ) -> NDArray[np.float64]:
         obs = self.observer
-        obs.update(st.q, st.qd, st.A, st.g, self._tau_prev)
-        est = self.isolator.update(t, st.q, st.qd, obs.r, obs.tau_filtered, self._tau_prev)
+        if obs is not None:
+            obs.update(st.q, st.qd, st.A, st.g, self._tau_prev)
+            est = self.isolator.update(t, st.q, st.qd, obs.r, obs.tau_filtered, self._tau_prev)
+        else:
+            if st.tau_measured is None:
+                raise DetectionConfigError(
+                    "the sensor model has joint torque sensors but the state carries no "
+                    "measured torque (RobotState.tau_measured is None): give run_episode a "
+                    "sensor that measures torque"
+                )
+            np.subtract(st.tau_measured, self._tau_prev, out=self._mismatch)
+            m = self._mismatch
+            est = self.isolator.update(t, st.q, st.qd, m, self._tau_prev, self._tau_prev)
         tau = self.inner.compute(st, ref, est, t)
         self.xdd_star[:] = self.inner.xdd_star
         np.add(tau, self.isolator.probe(t), out=self.tau)

@@ -45,6 +45,12 @@ response, fitted as above with forgetting over ``recovery_time``, gives ŝ ≈ 0
 ŝ > ``recovery_scale``. A locked joint that moves again (released brake)
 is healthy again at once.
 
+With joint torque sensors, the isolator reads the mismatch m = τ̃ − τ between the measured torque
+and the command of the period that just ended instead of the residual: (s − 1) τ with no lag
+and no model error, for healthy, degraded and free joints alike (a locked joint's brake torque
+shows in it too); the same tests run on it with thresholds set by the sensor noise
+(:data:`TORQUE_SENSOR_ISOLATION`).
+
 Optionally, no joint is detected for ``recovery_grace`` s after a recovery: the residual still
 carries the torque the failed actuator or the brake did not deliver, decaying through the
 observer's and the residual filter's lags (time constants 1/K_O and ``residual_time``), and the
@@ -148,8 +154,24 @@ class IsolationSettings:
             )
 
 
+TORQUE_SENSOR_ISOLATION = IsolationSettings(
+    threshold_floor=0.15,
+    threshold_per_tau_max=0.0,
+    threshold_relative=0.02,
+    threshold_velocity=0.0,
+)
+"""Thresholds for the torque-sensor mismatch m = τ̃ − τ (N m): no model error reaches it, so the
+floor is the sensor noise (σ_τ = 0.05 N m through the residual filter, about 0.022 N m, times 7),
+with 2 % of the command for a sensor's gain error; the other settings are the observer's."""
+
+
 class FaultIsolator:
-    """Per-joint detection and isolation (module docstring) at control period ``dt`` (s)."""
+    """Per-joint detection and isolation (module docstring) at control period ``dt`` (s).
+
+    ``residual_gain`` is the gain a of the residual's first stage, y_k = y_{k−1} + a (u − y_{k−1}):
+    K_O Δt for the momentum observer's residual (None, the default), 1 for a signal that sees
+    the unexplained torque without lag, such as the torque-sensor mismatch m = τ̃ − τ (with
+    ``velocity_filter`` 0 and ``differenced`` False)."""
 
     def __init__(
         self,
@@ -158,6 +180,7 @@ class FaultIsolator:
         dt: float = 0.002,
         velocity_filter: float = 0.0,
         differenced: bool = False,
+        residual_gain: float | None = None,
     ) -> None:
         self.robot = robot
         self.velocity_filter = float(velocity_filter)
@@ -166,7 +189,11 @@ class FaultIsolator:
         self.dt = float(dt)
         k = robot.nq
         self.k = k
-        self._a = s.observer_gain * self.dt
+        if residual_gain is not None and not (
+            math.isfinite(residual_gain) and 0.0 < residual_gain <= 1.0
+        ):
+            raise DetectionConfigError(f"residual_gain must be in (0, 1], got {residual_gain!r}")
+        self._a = s.observer_gain * self.dt if residual_gain is None else float(residual_gain)
         self._b = 1.0 - math.exp(-self.dt / s.residual_time) if s.residual_time > 0 else 1.0
         self._theta0 = s.threshold_floor + s.threshold_per_tau_max * robot.tau_max
         self._probe_amp = s.probe_fraction * robot.tau_max

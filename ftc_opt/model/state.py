@@ -46,6 +46,9 @@ class RobotState:
         self._A_inv = np.zeros((k, k))
         self._A_inv_valid = False
         self.tick = -1
+        self.tau_measured: NDArray[np.float64] | None = None
+        """Joint torques measured by torque sensors at this tick (N m), set by whoever feeds
+        the state (the episode runner, when its sensor measures torque); None without them."""
         iu = np.triu_indices(k, 1)
         self._upper = iu  # Pinocchio fills the upper triangle of M and M⁻¹
         self._lower = (iu[1], iu[0])

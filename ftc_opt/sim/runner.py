@@ -81,6 +81,19 @@ class Sensor(Protocol):
         """Write the measured position (rad) and velocity (rad/s) of the true (q, q̇)."""
 
 
+def _torque_sensor(sensor: Sensor | None) -> Any:
+    """``sensor`` when it also senses joint torque: it has ``measures_torque`` true and a
+    ``measure_torque(tau_drive, tau_out)`` method (e.g. an
+    :class:`~ftc_opt.detection.EncoderSensor` with torque sensors); else None."""
+    if sensor is None or not getattr(sensor, "measures_torque", False):
+        return None
+    if not callable(getattr(sensor, "measure_torque", None)):
+        raise SimulationError(
+            f"{type(sensor).__name__} says it measures torque but has no measure_torque method"
+        )
+    return sensor
+
+
 def hand_position(robot: RobotModel, q: ArrayLike) -> NDArray[np.float64]:
     """World position (m) of the end-effector point at configuration q (rad or m); a new array.
 
@@ -298,7 +311,10 @@ def run_episode(
             schedule's free-swinging events (``FailureEvent.friction``) is added to this
             plant's joints while they hold.
         sensor: what the controller sees of (q, q̇); None: the exact state. Logs and the
-            halting rule use the true state.
+            halting rule use the true state. A sensor that also measures joint torque
+            (``measures_torque``) is given, at every tick, the torque each drive applied to its
+            link during the last physics step (the actuator's force, plus the brake's on a
+            locked joint), and its reading is the tick's ``RobotState.tau_measured``.
         pause_gc: pause Python's cyclic garbage collector during the loop (collected once
             before it), as a real-time loop would, so that no collection lands in a timed tick.
 
@@ -348,6 +364,10 @@ def run_episode(
     act_force = d.actuator_force
     q = np.zeros(k)
     qd = np.zeros(k)
+    torque_sensor = _torque_sensor(sensor)
+    drive = np.zeros(k)
+    if torque_sensor is not None:
+        st.tau_measured = np.zeros(k)
     log = TickLog(n_ticks, k)
     cols = log.columns
     L_t, L_q, L_qd, L_tau, L_app = (cols[c] for c in ("t", "q", "qd", "tau_cmd", "tau_applied"))
@@ -402,6 +422,9 @@ def run_episode(
                 try:
                     if sensor is not None:
                         sensor.measure(qpos, qvel, q, qd)
+                    if torque_sensor is not None:
+                        np.add(act_force, d.qfrc_applied, out=drive)
+                        torque_sensor.measure_torque(drive, st.tau_measured)
                     st.update(q, qd)
                     cmd = controller.compute(st, ref, seg.failed, t)
                     t1 = perf()

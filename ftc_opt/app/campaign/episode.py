@@ -15,7 +15,10 @@ the instant it happens, with its mode (free, locked, degraded with its scale). W
 :class:`~ftc_opt.detection.ObservedController` and sees the joints through an
 :class:`~ftc_opt.detection.EncoderSensor` (the scenario's encoder noise and quantum, or a 19-bit
 encoder when the scenario's sensor is exact; velocity from filtered differences, the scenario's
-q̇ noise unused). ``outcome["detection"]`` then lists every decision of the isolator.
+q̇ noise unused). ``outcome["detection"]`` then lists every decision of the isolator. With
+``detection="observer_torque"`` the arm also has joint torque sensors (noise
+:data:`~ftc_opt.detection.TORQUE_SENSOR_NOISE`), and the isolator reads their mismatch with the
+command instead of the momentum observer's residual.
 """
 
 from __future__ import annotations
@@ -29,7 +32,13 @@ import numpy as np
 
 from ...campaign.distribution import MotionSpec, Scenario
 from ...campaign.plant import JointSensor, build_plant
-from ...detection import ENCODER_19_BIT, EncoderSensor, ObservedController, SensorModel
+from ...detection import (
+    ENCODER_19_BIT,
+    TORQUE_SENSOR_NOISE,
+    EncoderSensor,
+    ObservedController,
+    SensorModel,
+)
 from ...indices import GfsIndex
 from ...model.robot import RobotModel, load_robot
 from ...simulation import (
@@ -46,7 +55,7 @@ from ..methods import make_controller, symbolic_dynamics
 
 _ROBOTS: dict[str, RobotModel] = {}
 
-DETECTION_MODES: tuple[str, ...] = ("oracle", "observer")
+DETECTION_MODES: tuple[str, ...] = ("oracle", "observer", "observer_torque")
 """How a campaign's controllers learn of failures (module docstring)."""
 
 
@@ -133,14 +142,16 @@ def _exception_halt(exc: BaseException) -> dict[str, Any]:
     }
 
 
-def observer_sensor(scenario: Scenario) -> EncoderSensor:
-    """The encoder model of an observer episode (module docstring)."""
+def observer_sensor(scenario: Scenario, torque: bool = False) -> EncoderSensor:
+    """The encoder model of an observer episode, with joint torque sensors when ``torque``
+    (module docstring)."""
     sp = scenario.sensor
     return EncoderSensor(
         SensorModel(
             q_noise=sp.q_noise,
             q_quantum=sp.q_quantum if sp.q_quantum > 0.0 else ENCODER_19_BIT,
             seed=sp.seed,
+            torque_noise=TORQUE_SENSOR_NOISE if torque else None,
         )
     )
 
@@ -188,8 +199,8 @@ def run_campaign_episode(
         sensor: JointSensor | EncoderSensor | None
         sensor = None if scenario.sensor.exact else JointSensor(scenario.sensor)
         controller = make_controller(robot, method, list(scenario.anticipated))
-        if detection == "observer":
-            sensor = observer_sensor(scenario)
+        if detection in ("observer", "observer_torque"):
+            sensor = observer_sensor(scenario, torque=detection == "observer_torque")
             controller = ObservedController(controller, sensor=sensor.model)
         give_preview(controller, trajectory)
         gfs = GfsIndex(robot, list(scenario.anticipated), dynamics=symbolic_dynamics(robot))

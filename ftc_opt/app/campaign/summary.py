@@ -434,19 +434,20 @@ def _detection_fields(rec: dict[str, Any]) -> dict[str, Any]:
 def write_detection_summary(campaign_dir: Path, out_dir: Path) -> Path | None:
     """For a campaign run with the observer: the detection figures of
     :func:`~.detection.detection_summary` and survival against the oracle campaign of the same
-    distribution (``campaigns/<name without _observer>``), written to
+    distribution (``campaigns/<name without _observer or _observer_torque>``), written to
     ``<out_dir>/detection/summary.json`` for ``standard_observer`` and
     ``<out_dir>/detection/<name>.json`` otherwise; None for an oracle campaign."""
     from .detection import detection_summary, survival_against_oracle
 
     meta = campaign_dir / "campaign.json"
-    if not meta.exists() or json.loads(meta.read_text()).get("detection") != "observer":
+    mode = json.loads(meta.read_text()).get("detection") if meta.exists() else None
+    if mode not in ("observer", "observer_torque"):
         return None
     records = CampaignStore(campaign_dir).records()
     det = detection_summary(records)
     observer = json.loads((campaign_dir / "summary.json").read_text())
     name = campaign_dir.name
-    base = name.removesuffix("_observer")
+    base = name.removesuffix(f"_{mode}")
     oracle_path = campaign_dir.parent / base / "summary.json"
     oracle = json.loads(oracle_path.read_text()) if oracle_path.exists() else None
     det["survival"] = survival_against_oracle(observer, oracle)
