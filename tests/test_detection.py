@@ -16,9 +16,9 @@ from conftest import dynamics, gfs, robot
 from ftc_opt.app.methods import make_controller
 from ftc_opt.campaign.distribution import PlantSpec
 from ftc_opt.campaign.plant import build_plant
+from ftc_opt.control.base import Controller
 from ftc_opt.control.hqp import gfs_hqp
 from ftc_opt.control.osf import OsfController
-from ftc_opt.control.base import Controller
 from ftc_opt.detection import (
     TORQUE_SENSOR_NOISE,
     EncoderSensor,
@@ -32,6 +32,7 @@ from ftc_opt.errors import DetectionConfigError, SelectionError
 from ftc_opt.model.selection import JointSelection
 from ftc_opt.model.state import RobotState
 from ftc_opt.mpc import GfsMPC
+from ftc_opt.sim.friction import JointFriction
 from ftc_opt.simulation import FailureEvent, FailureSchedule, hand_position, run_episode
 from ftc_opt.trajectories import Circle, Regulation, TaskReference
 
@@ -243,7 +244,7 @@ def test_torque_sensors_read_the_drive_torque_and_the_brake() -> None:
     """Noise-free torque sensors read the previous command (healthy), s × it (degraded), and on a
     locked joint whose command is cut the brake's torque, which for the arm at rest under
     gravity compensation is that joint's gravity torque (Pinocchio's)."""
-    k_fail = int(round(0.1 * 500)) + 1  # the first tick whose previous period was all failed
+    k_fail = round(0.1 * 500) + 1  # the first tick whose previous period was all failed
     _, _, meas, cmd = _gravity_hold((FailureEvent("shoulder_roll", 0.1, None, "degraded", 0.5),))
     others = [0, 2, 3, 4, 5, 6]
     np.testing.assert_allclose(meas[1:k_fail, 1], cmd[: k_fail - 1, 1], atol=1e-9)
@@ -301,6 +302,33 @@ def test_torque_sensing_isolates_each_mode_within_a_few_ticks() -> None:
     assert modes and modes[-1][1] is JointMode.LOCKED and modes[-1][0] < 1.54, modes
     assert all(d.joint == 3 for d in ctl.isolator.decisions)
     assert res.completed
+
+
+def test_torque_sensing_tells_a_still_free_joint_from_a_locked_one() -> None:
+    """A free elbow held still by a strong back-driven gearbox is free by the torque sensor (it
+    reads no held torque; the motion shows nothing, and the observer alone announces nothing);
+    a released brake leaves no detection behind (in motion, and at rest)."""
+    stiff = JointFriction(damping=5000.0, frictionloss=40.0)
+    events = (FailureEvent("elbow_pitch", 0.3, None, "free", friction=stiff),)
+    ctl, res = _episode(events, 0.6, sensing=TORQUE_SENSING)
+    assert np.abs(res.qd[res.t > 0.35, 3]).max() < 0.01  # held still by the friction
+    modes = _modes(ctl, 3)
+    assert modes and modes[-1][1] is JointMode.FREE, modes
+    assert all(m is not JointMode.LOCKED for _, m, _ in modes)
+    ctl, _ = _episode(events, 0.6)  # the observer: the joint moves as if healthy
+    assert _modes(ctl, 3) == []
+    # in motion the brake is found, then its release, and nothing after it
+    release = (FailureEvent("shoulder_roll", 1.5, 1.9, "locked"),)
+    ctl, res = _episode(release, 2.4, True, sensing=TORQUE_SENSING)
+    modes = _modes(ctl, 1)
+    assert [m for _, m, _ in modes][-2:] == [JointMode.LOCKED, JointMode.HEALTHY], modes
+    assert all(t < 1.9 or m is JointMode.HEALTHY for t, m, _ in modes), modes
+    assert res.completed
+    # at rest a brake that holds what the command asks for is unseen, and so is its release
+    ctl, res = _episode(
+        (FailureEvent("shoulder_pitch", 1.5, 1.9, "locked"),), 2.1, sensing=TORQUE_SENSING
+    )
+    assert ctl.isolator.decisions == [] and res.completed
 
 
 def test_torque_sensing_gives_no_false_alarm_with_model_error() -> None:

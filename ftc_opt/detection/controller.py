@@ -53,7 +53,7 @@ class ObservedController(Controller):
         self.observer: MomentumObserver | None = None
         if self.torque_sensing:
             self.settings = settings or TORQUE_SENSOR_ISOLATION
-            self.isolator = FaultIsolator(inner.robot, self.settings, dt, residual_gain=1.0)
+            self.isolator = FaultIsolator(inner.robot, self.settings, dt, torque_sensing=True)
         else:
             self.settings = settings or IsolationSettings()
             alpha, diff = (0.0, False) if sensor is None else (sensor.velocity_alpha, True)

@@ -49,7 +49,11 @@ With joint torque sensors, the isolator reads the mismatch m = τ̃ − τ betwe
 and the command of the period that just ended instead of the residual: (s − 1) τ with no lag
 and no model error, for healthy, degraded and free joints alike (a locked joint's brake torque
 shows in it too); the same tests run on it with thresholds set by the sensor noise
-(:data:`TORQUE_SENSOR_ISOLATION`).
+(:data:`TORQUE_SENSOR_ISOLATION`), and two use what only the sensor tells: a still joint is
+locked only if the sensor reads a held torque there (a free joint that its gearbox's friction
+or its posture keeps still reads none), and a joint announced healthy restarts its residual
+filter from the newest mismatch (the torque a brake held before its release is not left to
+decay through the filter and be detected again).
 
 Optionally, no joint is detected for ``recovery_grace`` s after a recovery: the residual still
 carries the torque the failed actuator or the brake did not deliver, decaying through the
@@ -159,19 +163,25 @@ TORQUE_SENSOR_ISOLATION = IsolationSettings(
     threshold_per_tau_max=0.0,
     threshold_relative=0.02,
     threshold_velocity=0.0,
+    baseline_time=1e6,
 )
 """Thresholds for the torque-sensor mismatch m = τ̃ − τ (N m): no model error reaches it, so the
 floor is the sensor noise (σ_τ = 0.05 N m through the residual filter, about 0.022 N m, times 7),
-with 2 % of the command for a sensor's gain error; the other settings are the observer's."""
+with 2 % of the command for a sensor's gain error, and no baseline (a time constant of 10⁶ s):
+there is no slow model error to absorb, and a baseline would absorb a brake's slowly growing
+torque instead and announce its release as a fault. The other settings are the observer's."""
 
 
 class FaultIsolator:
     """Per-joint detection and isolation (module docstring) at control period ``dt`` (s).
 
-    ``residual_gain`` is the gain a of the residual's first stage, y_k = y_{k−1} + a (u − y_{k−1}):
-    K_O Δt for the momentum observer's residual (None, the default), 1 for a signal that sees
-    the unexplained torque without lag, such as the torque-sensor mismatch m = τ̃ − τ (with
-    ``velocity_filter`` 0 and ``differenced`` False)."""
+    With ``torque_sensing`` the input ``r`` of :meth:`update` is the torque-sensor mismatch
+    m = τ̃ − τ (module docstring): it sees the unexplained torque with no lag, so the fit's chain
+    has no observer stage (gain 1 instead of K_O Δt), a joint's residual filter restarts from the
+    newest mismatch when it is announced healthy (what a released brake or a recovered actuator
+    left in it is no longer there), and a still joint is taken for locked only if its sensor
+    reads a held torque (|mean τ̃| over the lock window above θ₀): a free joint held still by
+    its gearbox's friction or balanced by the posture reads none."""
 
     def __init__(
         self,
@@ -180,20 +190,23 @@ class FaultIsolator:
         dt: float = 0.002,
         velocity_filter: float = 0.0,
         differenced: bool = False,
-        residual_gain: float | None = None,
+        torque_sensing: bool = False,
     ) -> None:
         self.robot = robot
+        self.torque_sensing = bool(torque_sensing)
+        if self.torque_sensing and (velocity_filter != 0.0 or differenced):
+            raise DetectionConfigError(
+                "with torque_sensing the input is the torque-sensor mismatch, which has no "
+                f"velocity lag: velocity_filter must be 0 and differenced False, got "
+                f"{velocity_filter!r}, {differenced!r}"
+            )
         self.velocity_filter = float(velocity_filter)
         self.differenced = bool(differenced)
         self.settings = s = settings or IsolationSettings()
         self.dt = float(dt)
         k = robot.nq
         self.k = k
-        if residual_gain is not None and not (
-            math.isfinite(residual_gain) and 0.0 < residual_gain <= 1.0
-        ):
-            raise DetectionConfigError(f"residual_gain must be in (0, 1], got {residual_gain!r}")
-        self._a = s.observer_gain * self.dt if residual_gain is None else float(residual_gain)
+        self._a = 1.0 if self.torque_sensing else s.observer_gain * self.dt
         self._b = 1.0 - math.exp(-self.dt / s.residual_time) if s.residual_time > 0 else 1.0
         self._theta0 = s.threshold_floor + s.threshold_per_tau_max * robot.tau_max
         self._probe_amp = s.probe_fraction * robot.tau_max
@@ -218,6 +231,8 @@ class FaultIsolator:
         self._count = np.zeros(k, dtype=int)
         self._recovering = np.zeros(k, dtype=int)
         self._e_hist = np.zeros((n, k))
+        self._r_hist = np.zeros((n, k))  # the raw input r (the mismatch with torque sensing)
+        self._r_last = np.zeros(k)
         self._tau_hist = np.zeros((n, k))
         self._q_hist = np.zeros((n, k))
         self._qd_hist = np.zeros((n, k))
@@ -282,6 +297,10 @@ class FaultIsolator:
             self._fits.pop(j, None)
             self._probe_fits.pop(j, None)
             self._count[j] = 0
+            if self.torque_sensing:  # the mismatch has no memory: neither has its filter
+                for st in self._stages:
+                    st[j] = self._r_last[j]
+                self.residual[j] = self._r_last[j]
         self.decisions.append(Decision(self._t, j, mode, float(scale)))
         self._announce()
 
@@ -319,6 +338,8 @@ class FaultIsolator:
                 st += self._b * (x - st)
                 x = st
         rf[:] = self._stages[-1]
+        self._r_last[:] = r
+        self._r_hist[row] = r
         e = rf - self.baseline
         np.abs(tau_filtered, out=self.threshold)
         self.threshold *= s.threshold_relative
@@ -383,6 +404,14 @@ class FaultIsolator:
         self._onset[j] = k0
         self._set(j, JointMode.PENDING)
 
+    def _holds_torque(self, j: int, rows: list[int]) -> bool:
+        """Whether something holds joint j: always, without torque sensors (no evidence either
+        way); with them, whether the sensor's mean reading τ̃ = m + τ over ``rows`` exceeds θ₀."""
+        if not self.torque_sensing:
+            return True
+        held = self._r_hist[rows, j] + self._tau_hist[rows, j]
+        return bool(abs(float(held.mean())) > float(self._theta0[j]))
+
     def _min_excitation(self, j: int) -> float:
         return float(self._theta0[j] ** 2) * 4.0
 
@@ -406,7 +435,7 @@ class FaultIsolator:
             if drift <= s.move_span and speed <= s.move_speed:
                 if since < s.lock_ticks:
                     return
-                if drift < s.lock_span:
+                if drift < s.lock_span and self._holds_torque(j, recent):
                     self._set(j, JointMode.LOCKED)
                     return
             sh = fit.scale(self._min_excitation(j)) if fit is not None else None

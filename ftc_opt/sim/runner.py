@@ -423,7 +423,6 @@ def run_episode(
                     if sensor is not None:
                         sensor.measure(qpos, qvel, q, qd)
                     if torque_sensor is not None:
-                        np.add(act_force, d.qfrc_applied, out=drive)
                         torque_sensor.measure_torque(drive, st.tau_measured)
                     st.update(q, qd)
                     cmd = controller.compute(st, ref, seg.failed, t)
@@ -459,6 +458,10 @@ def run_episode(
                 sim.end_step()
                 if sub == 0:
                     L_app[i] = act_force
+                if torque_sensor is not None and sub == n_sub - 1:
+                    # what the drives applied in the period's last step (read before the next
+                    # step: a failure or recovery there changes the brake at once)
+                    np.add(act_force, d.qfrc_applied, out=drive)
             except Exception as exc:
                 halt = halt_record(t, HaltCause.SIMULATOR_ERROR, exc)
                 break
