@@ -39,7 +39,14 @@ def replay(campaign: str, record: dict[str, Any], method: str) -> dict[str, Any]
     robot = campaign_robot(record["robot"])
     sc = sample_scenario(load_distribution(campaign), robot, int(record["index"]))
     if sc.id != record["scenario_id"]:
-        raise SystemExit(f"scenario {record['scenario_id']} is not index {sc.index} of {campaign}")
+        raise SystemExit(
+            f"scenario {record['scenario_id']} is not index {record['index']} of {campaign}"
+        )
+    if record.get("detection", "oracle") != "oracle" or record["method"] != method:
+        raise SystemExit(
+            f"{record['scenario_id']}: an oracle {method} episode is replayed, the file holds "
+            f"{record['method']} with detection {record.get('detection')!r}"
+        )
     q0 = np.array(sc.q0)
     trajectory = build_trajectory(sc.motion, hand_position(robot, q0))
     ctrl = make_controller(robot, method, list(sc.anticipated))
@@ -59,7 +66,7 @@ def replay(campaign: str, record: dict[str, Any], method: str) -> dict[str, Any]
     first = sc.primary
     j = robot.joint_index(first.joint)
     k = int(np.searchsorted(res.t, first.t_fail))
-    k_at = min(k, res.n_ticks - 1)
+    reached = k < res.n_ticks  # False: halted before the failure
     return {
         "scenario_id": sc.id,
         "robot": sc.robot,
@@ -71,7 +78,7 @@ def replay(campaign: str, record: dict[str, Any], method: str) -> dict[str, Any]
         "halt": res.halt,
         "same_as_episode_file": res.halt == record["outcome"]["halt"],
         "joint_max_speed_before": float(np.abs(res.qd[:k, j]).max()) if k else 0.0,
-        "joint_speed_at_failure": float(abs(res.qd[k_at, j])),
+        "joint_speed_at_failure": float(abs(res.qd[k, j])) if reached else None,
         "any_joint_max_speed_before": float(np.abs(res.qd[:k]).max()) if k else 0.0,
     }
 
@@ -101,7 +108,9 @@ def main() -> None:
         summary[robot] = {
             "halts": len(mine),
             "joint_faster_than_1_5_before": sum(r["joint_max_speed_before"] > 1.5 for r in mine),
-            "joint_faster_than_3_at_failure": sum(r["joint_speed_at_failure"] > 3.0 for r in mine),
+            "joint_faster_than_3_at_failure": sum(
+                (r["joint_speed_at_failure"] or 0.0) > 3.0 for r in mine
+            ),
             "joint_max_speed_before_median": float(
                 np.median([r["joint_max_speed_before"] for r in mine])
             ),

@@ -276,8 +276,10 @@ def test_torque_sensor_noise_is_its_own_stream() -> None:
     w = np.array(reads) - 1.0
     assert abs(w.std() - 0.05) < 0.003 and abs(w.mean()) < 0.003
     assert not plain.measures_torque and both.measures_torque
-    with pytest.raises(DetectionConfigError, match="torque_noise"):
-        SensorModel(torque_noise=-0.1)
+    for bad in (-0.1, True, float("nan")):
+        with pytest.raises(DetectionConfigError, match="torque_noise"):
+            SensorModel(torque_noise=bad)  # type: ignore[arg-type]
+    assert SensorModel(torque_noise=np.float32(0.05)).torque_sensors
 
 
 def test_torque_sensing_isolates_each_mode_within_a_few_ticks() -> None:
@@ -324,6 +326,12 @@ def test_torque_sensing_tells_a_still_free_joint_from_a_locked_one() -> None:
     assert [m for _, m, _ in modes][-2:] == [JointMode.LOCKED, JointMode.HEALTHY], modes
     assert all(t < 1.9 or m is JointMode.HEALTHY for t, m, _ in modes), modes
     assert res.completed
+    # a brake on a lightly loaded roll joint holds little torque, still above the sensor noise
+    ctl, _ = _episode(
+        (FailureEvent("forearm_yaw", 1.5, None, "locked"),), 1.8, True, sensing=TORQUE_SENSING
+    )
+    modes = _modes(ctl, 4)
+    assert modes and modes[-1][1] is JointMode.LOCKED, modes
     # at rest a brake that holds what the command asks for is unseen, and so is its release
     ctl, res = _episode(
         (FailureEvent("shoulder_pitch", 1.5, 1.9, "locked"),), 2.1, sensing=TORQUE_SENSING

@@ -713,6 +713,8 @@ def test_self_motion_speed_box_keeps_the_next_speed_within_its_bound() -> None:
         SelfMotionSpeedLimit(r, [1.0, 2.0])
     with pytest.raises(ShapeError):
         SelfMotionSpeedLimit(r, 1.0, anticipated=(9,))
+    with pytest.raises(ShapeError, match="anticipated_speed"):
+        HqpSettings(anticipated_speed=-1.0)
 
 
 def test_the_speed_limit_binds_the_self_motion_and_not_the_task(shipped: str) -> None:

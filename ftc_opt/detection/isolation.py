@@ -406,11 +406,14 @@ class FaultIsolator:
 
     def _holds_torque(self, j: int, rows: list[int]) -> bool:
         """Whether something holds joint j: always, without torque sensors (no evidence either
-        way); with them, whether the sensor's mean reading τ̃ = m + τ over ``rows`` exceeds θ₀."""
+        way); with them, whether the sensor's mean reading τ̃ = m + τ over the n ``rows`` exceeds
+        θ₀/√n, three standard errors of the mean of a noise of θ₀/3 per reading (θ₀ is set at
+        about three times the sensor noise): a free joint reads noise only, a brake reads the
+        torque it holds, however small, once it is above the noise of the mean."""
         if not self.torque_sensing:
             return True
         held = self._r_hist[rows, j] + self._tau_hist[rows, j]
-        return bool(abs(float(held.mean())) > float(self._theta0[j]))
+        return bool(abs(float(held.mean())) > float(self._theta0[j]) / math.sqrt(len(rows)))
 
     def _min_excitation(self, j: int) -> float:
         return float(self._theta0[j] ** 2) * 4.0

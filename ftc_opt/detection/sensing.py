@@ -27,6 +27,7 @@ noise sequence is reproducible.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -75,7 +76,8 @@ class SensorModel:
             if not (math.isfinite(v) and v > 0.0):
                 raise DetectionConfigError(f"{name} must be a finite number > 0, got {v!r}")
         tn = self.torque_noise
-        if tn is not None and not (isinstance(tn, (int, float)) and math.isfinite(tn) and tn >= 0):
+        real = isinstance(tn, numbers.Real) and not isinstance(tn, bool)
+        if tn is not None and not (real and math.isfinite(tn) and tn >= 0):
             raise DetectionConfigError(
                 f"torque_noise must be None (no torque sensors) or a finite number ≥ 0 N m, "
                 f"got {tn!r}"

@@ -365,6 +365,11 @@ def run_episode(
     q = np.zeros(k)
     qd = np.zeros(k)
     torque_sensor = _torque_sensor(sensor)
+    if torque_sensor is not None and lock_method != "exact":
+        raise SimulationError(
+            f"a torque-sensing sensor needs lock_method='exact' (the brake torque it reads is "
+            f"the exact brake's), got lock_method={lock_method!r}"
+        )
     drive = np.zeros(k)
     if torque_sensor is not None:
         st.tau_measured = np.zeros(k)

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike
 
+from ...errors import ShapeError
 from ...indices import GfsIndex
 from ...model.robot import RobotModel
 from ..base import TaskGains
@@ -90,6 +91,12 @@ class HqpSettings:
     failed_joint_box: bool = True  # False: no hard limit box on failed joints (steer instead)
     self_motion_speed: float = float("inf")  # v of SelfMotionSpeedLimit on every joint, rad/s
     anticipated_speed: float = 1.0  # its bound on anticipated, failed and degraded joints, rad/s
+
+    def __post_init__(self) -> None:
+        for name in ("self_motion_speed", "anticipated_speed"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
+                raise ShapeError(f"HqpSettings.{name} must be > 0 rad/s (inf: no bound), got {v!r}")
 
 
 def gfs_hqp(
