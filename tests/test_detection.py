@@ -165,9 +165,11 @@ def test_degraded_scale_is_estimated() -> None:
     assert abs(at[-1][1] - 0.3) < 0.1
 
 
-def test_no_false_alarm_with_model_error_and_sensor_noise() -> None:
+def _healthy_run_with_model_error(seed: int, sensing: SensorModel) -> ObservedController:
+    """2 s of motion on a plant whose masses, inertias, centres of mass, damping and friction
+    are off the controller's model, seen through ``sensing``; returns the wrapped controller."""
     r = robot(ROBOT)
-    rng = np.random.default_rng(3)
+    rng = np.random.default_rng(seed)
     bodies = tuple(
         mujoco.mj_id2name(r.mj_model, mujoco.mjtObj.mjOBJ_BODY, i)
         for i in range(1, r.mj_model.nbody)
@@ -181,14 +183,12 @@ def test_no_false_alarm_with_model_error_and_sensor_noise() -> None:
         extra_damping=tuple(rng.uniform(0.0, 0.5, r.nq)),
         frictionloss=tuple(rng.uniform(0.0, 0.3, r.nq)),
     )
-    sensing = SensorModel(q_noise=2e-5, q_quantum=2.4e-5, seed=5)
     ctl = ObservedController(make_controller(r, "osf_damping", []), sensor=sensing)
     x0 = hand_position(r, r.home)
-    traj = Circle(x0, 0.05, 2.5, (1.0, 0.0, 0.0), (0.0, 0.0, 1.0))
     res = run_episode(
         r,
         ctl,
-        traj,
+        Circle(x0, 0.05, 2.5, (1.0, 0.0, 0.0), (0.0, 0.0, 1.0)),
         None,
         2.0,
         plant=build_plant(r, spec),
@@ -196,6 +196,11 @@ def test_no_false_alarm_with_model_error_and_sensor_noise() -> None:
         progress=False,
     )
     assert res.completed
+    return ctl
+
+
+def test_no_false_alarm_with_model_error_and_sensor_noise() -> None:
+    ctl = _healthy_run_with_model_error(3, SensorModel(q_noise=2e-5, q_quantum=2.4e-5, seed=5))
     assert ctl.isolator.decisions == []
 
 
@@ -342,36 +347,9 @@ def test_torque_sensing_tells_a_still_free_joint_from_a_locked_one() -> None:
 def test_torque_sensing_gives_no_false_alarm_with_model_error() -> None:
     """Plant masses, inertias, damping and friction off the controller's model, encoder and
     torque-sensor noise: no joint announced over 2 s of motion."""
-    r = robot(ROBOT)
-    rng = np.random.default_rng(4)
-    bodies = tuple(
-        mujoco.mj_id2name(r.mj_model, mujoco.mjtObj.mjOBJ_BODY, i)
-        for i in range(1, r.mj_model.nbody)
-    )
-    n = len(bodies)
-    spec = PlantSpec(
-        bodies=bodies,
-        mass_scale=tuple(rng.uniform(0.9, 1.1, n)),
-        inertia_scale=tuple(tuple(rng.uniform(0.9, 1.1, 3)) for _ in range(n)),
-        com_offset=tuple(tuple(rng.uniform(-0.01, 0.01, 3)) for _ in range(n)),
-        extra_damping=tuple(rng.uniform(0.0, 0.5, r.nq)),
-        frictionloss=tuple(rng.uniform(0.0, 0.3, r.nq)),
-    )
     sensing = SensorModel(q_noise=2e-5, q_quantum=2.4e-5, seed=6, torque_noise=TORQUE_SENSOR_NOISE)
-    ctl = ObservedController(make_controller(r, "osf_damping", []), sensor=sensing)
+    ctl = _healthy_run_with_model_error(4, sensing)
     assert ctl.torque_sensing and ctl.observer is None
-    x0 = hand_position(r, r.home)
-    res = run_episode(
-        r,
-        ctl,
-        Circle(x0, 0.05, 2.5, (1.0, 0.0, 0.0), (0.0, 0.0, 1.0)),
-        None,
-        2.0,
-        plant=build_plant(r, spec),
-        sensor=EncoderSensor(sensing),
-        progress=False,
-    )
-    assert res.completed
     assert ctl.isolator.decisions == []
 
 
