@@ -20,7 +20,7 @@ joint damping and Coulomb friction are in it), this script
    survivable ones.
 
     python experiments/physical_limit.py [--out results/limits] [--per-robot 9] [--horizon 3]
-        [--robots humanoid_arm panda] [--skip-campaign] [--skip-experiments]
+        [--robots humanoid_arm panda] [--indices I ...] [--skip-campaign] [--skip-experiments]
         [--backdrive LEVEL]  # the experiments with the failed joint back-driven
 
 Writes ``experiments.json`` (or ``experiments_backdrive_<LEVEL>.json``) and
@@ -294,10 +294,15 @@ def experiment_cases(robots: list[str], level: float, damping: float) -> list[Ca
 
 
 def campaign_sample(
-    robots: list[str], per_robot: int, episodes: Path, friction: bool = False
+    robots: list[str],
+    per_robot: int,
+    episodes: Path,
+    friction: bool = False,
+    indices: list[int] | None = None,
 ) -> tuple[list[tuple[Case, Scenario]], dict[str, dict[str, bool]], str]:
-    """The first ``per_robot`` scenarios (by index) of each robot whose first failure is free and
-    whose plant has nominal inertias, with each method's survival from ``episodes``."""
+    """The first ``per_robot`` scenarios (by index, among ``indices`` when given) of each robot
+    whose first failure is free and whose plant has nominal inertias, with each method's
+    survival from ``episodes``."""
     recs = [json.loads(line) for line in episodes.read_text(encoding="utf-8").splitlines()]
     outcome: dict[str, dict[str, bool]] = {}
     meta: dict[str, dict[str, Any]] = {}
@@ -316,7 +321,10 @@ def campaign_sample(
         chosen = sorted(
             (m["index"], sid)
             for sid, m in meta.items()
-            if m["robot"] == rname and m["mode"] == "free" and m["plant"] == "nominal inertia"
+            if m["robot"] == rname
+            and m["mode"] == "free"
+            and m["plant"] == "nominal inertia"
+            and (indices is None or int(m["index"]) in indices)
         )[:per_robot]
         for index, sid in chosen:
             s = sample_scenario(dist, r, index)
@@ -428,6 +436,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default="results/limits")
     ap.add_argument("--robots", nargs="+", default=["humanoid_arm", "panda"])
     ap.add_argument("--per-robot", type=int, default=9)
+    ap.add_argument(
+        "--indices", type=int, nargs="+", default=None, help="campaign: only these scenarios"
+    )
     ap.add_argument("--horizon", type=float, default=3.0)
     ap.add_argument("--dt", type=float, default=0.02)
     ap.add_argument("--replay", type=float, default=0.5)
@@ -488,7 +499,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"wrote {path}")
     if not args.skip_campaign:
         sample, outcome, commits = campaign_sample(
-            args.robots, args.per_robot, Path(args.episodes), args.friction
+            args.robots, args.per_robot, Path(args.episodes), args.friction, args.indices
         )
         rows = []
         partial = out / f"campaign_standard{args.name or ''}.partial.json"
@@ -517,7 +528,8 @@ def main(argv: list[str] | None = None) -> int:
             "campaign_episodes": args.episodes_label or args.episodes,
             "campaign_commits": commits,
             "selection": "first --per-robot scenarios by index with a free-swinging first "
-            "failure and the nominal inertias",
+            "failure and the nominal inertias"
+            + ("" if args.indices is None else f", among indices {args.indices}"),
             "per_robot": args.per_robot,
             "survival": survival_table(rows),
             "cases": rows,
