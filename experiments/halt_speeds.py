@@ -22,16 +22,12 @@ from typing import Any
 import numpy as np
 
 from ftc_opt import atomic
-from ftc_opt.app.campaign.episode import build_schedule, build_trajectory, campaign_robot
-from ftc_opt.app.experiments import give_preview
-from ftc_opt.app.methods import make_controller, symbolic_dynamics
+from ftc_opt.app.campaign.episode import ScenarioRun, campaign_robot
+from ftc_opt.app.methods import make_controller
 from ftc_opt.app.provenance import provenance
 from ftc_opt.campaign.distribution import load_distribution
-from ftc_opt.campaign.plant import JointSensor, build_plant
 from ftc_opt.campaign.sampling import sample_scenario
-from ftc_opt.indices import GfsIndex
 from ftc_opt.machine import machine_description
-from ftc_opt.simulation import hand_position, run_episode
 
 
 def replay(campaign: str, record: dict[str, Any], method: str) -> dict[str, Any]:
@@ -47,22 +43,8 @@ def replay(campaign: str, record: dict[str, Any], method: str) -> dict[str, Any]
             f"{record['scenario_id']}: an oracle {method} episode is replayed, the file holds "
             f"{record['method']} with detection {record.get('detection')!r}"
         )
-    q0 = np.array(sc.q0)
-    trajectory = build_trajectory(sc.motion, hand_position(robot, q0))
-    ctrl = make_controller(robot, method, list(sc.anticipated))
-    give_preview(ctrl, trajectory)
-    res = run_episode(
-        robot,
-        ctrl,
-        trajectory,
-        build_schedule(robot, sc),
-        sc.duration,
-        gfs_index=GfsIndex(robot, list(sc.anticipated), dynamics=symbolic_dynamics(robot)),
-        q0=q0,
-        plant=build_plant(robot, sc.plant),
-        sensor=None if sc.sensor.exact else JointSensor(sc.sensor),
-        progress=False,
-    )
+    setup = ScenarioRun.of(robot, sc)
+    res = setup.run(make_controller(robot, method, list(sc.anticipated)), None, setup.sensor)
     first = sc.primary
     j = robot.joint_index(first.joint)
     k = int(np.searchsorted(res.t, first.t_fail))

@@ -19,17 +19,14 @@ from __future__ import annotations
 from collections import Counter
 from typing import Any
 
-import numpy as np
 from campaign_tuning import main
 
-from ftc_opt.app.campaign.episode import build_schedule, build_trajectory, campaign_robot
+from ftc_opt.app.campaign.episode import ScenarioRun, campaign_robot
 from ftc_opt.app.methods import symbolic_dynamics
 from ftc_opt.campaign.distribution import PRESETS
-from ftc_opt.campaign.plant import JointSensor, build_plant
 from ftc_opt.campaign.sampling import sample_scenario
 from ftc_opt.control.hqp import HqpSettings, gfs_hqp
 from ftc_opt.indices import GfsIndex
-from ftc_opt.simulation import hand_position, run_episode
 
 CANDIDATES: dict[str, HqpSettings] = {
     "defaults_before": HqpSettings(
@@ -78,21 +75,10 @@ def run_candidate(name: str, robot_name: str, n: int) -> dict[str, Any]:
     slowest = 0.0
     for i in range(n):
         sc = sample_scenario(PRESETS["tuning"], robot, i)
-        q0 = np.array(sc.q0)
         index = GfsIndex(robot, list(sc.anticipated), dynamics=dyn)
         ctrl = gfs_hqp(robot, list(sc.anticipated), CANDIDATES[name], gfs_index=index)
-        res = run_episode(
-            robot,
-            ctrl,
-            build_trajectory(sc.motion, hand_position(robot, q0)),
-            build_schedule(robot, sc),
-            sc.duration,
-            q0=q0,
-            gfs_index=index,
-            plant=build_plant(robot, sc.plant),
-            sensor=None if sc.sensor.exact else JointSensor(sc.sensor),
-            progress=False,
-        )
+        setup = ScenarioRun.of(robot, sc)
+        res = setup.run(ctrl, index, setup.sensor)
         survived += res.completed
         if res.halt is not None:
             halts[f"{res.halt['cause']}/{sc.primary.mode}"] += 1

@@ -23,14 +23,12 @@ from typing import Any
 import numpy as np
 from campaign_tuning import main
 
-from ftc_opt.app.campaign.episode import build_schedule, build_trajectory, campaign_robot
+from ftc_opt.app.campaign.episode import ScenarioRun, campaign_robot
 from ftc_opt.app.methods import gains_for, symbolic_dynamics
 from ftc_opt.campaign.distribution import PRESETS
-from ftc_opt.campaign.plant import JointSensor, build_plant
 from ftc_opt.campaign.sampling import sample_scenario
 from ftc_opt.indices import GfsIndex
 from ftc_opt.mpc import MpcController
-from ftc_opt.simulation import hand_position, run_episode
 
 CANDIDATES: dict[str, dict[str, Any]] = {
     "N10_dt0.05": {"N": 10, "dt": 0.05},  # 0.5 s, the default before this choice
@@ -48,7 +46,6 @@ def run_candidate(name: str, robot_name: str, n: int) -> dict[str, Any]:
     ticks: list[np.ndarray] = []
     for i in range(n):
         sc = sample_scenario(PRESETS["tuning"], robot, i)
-        q0 = np.array(sc.q0)
         index = GfsIndex(robot, list(sc.anticipated), dynamics=dyn)
         ctrl = MpcController(
             robot,
@@ -59,20 +56,8 @@ def run_candidate(name: str, robot_name: str, n: int) -> dict[str, Any]:
             dynamics=dyn,
             **CANDIDATES[name],
         )
-        trajectory = build_trajectory(sc.motion, hand_position(robot, q0))
-        ctrl.set_trajectory(trajectory)
-        res = run_episode(
-            robot,
-            ctrl,
-            trajectory,
-            build_schedule(robot, sc),
-            sc.duration,
-            q0=q0,
-            gfs_index=index,
-            plant=build_plant(robot, sc.plant),
-            sensor=None if sc.sensor.exact else JointSensor(sc.sensor),
-            progress=False,
-        )
+        setup = ScenarioRun.of(robot, sc)
+        res = setup.run(ctrl, index, setup.sensor)
         survived += res.completed
         if res.halt is not None:
             halts[f"{res.halt['cause']}/{sc.primary.mode}"] += 1

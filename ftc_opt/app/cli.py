@@ -194,7 +194,8 @@ def _campaign(args: argparse.Namespace) -> int:
         name = args.campaign
     folder = Path(args.out) / "campaigns" / name
     summary = write_summary(folder)
-    det = write_detection_summary(folder, Path(args.out))
+    code = {k: summary.get(k) for k in ("commit", "dirty")}  # the tree before either file
+    det = write_detection_summary(folder, Path(args.out), code)
     if det is not None:
         print(f"detection summary: {det}")
     for m, per in summary["methods"].items():

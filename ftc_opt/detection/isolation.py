@@ -232,7 +232,6 @@ class FaultIsolator:
         self._recovering = np.zeros(k, dtype=int)
         self._e_hist = np.zeros((n, k))
         self._r_hist = np.zeros((n, k))  # the raw input r (the mismatch with torque sensing)
-        self._r_last = np.zeros(k)
         self._tau_hist = np.zeros((n, k))
         self._q_hist = np.zeros((n, k))
         self._qd_hist = np.zeros((n, k))
@@ -298,9 +297,10 @@ class FaultIsolator:
             self._probe_fits.pop(j, None)
             self._count[j] = 0
             if self.torque_sensing:  # the mismatch has no memory: neither has its filter
+                newest = self._r_hist[(self._n - 1) % self.settings.history, j]
                 for st in self._stages:
-                    st[j] = self._r_last[j]
-                self.residual[j] = self._r_last[j]
+                    st[j] = newest
+                self.residual[j] = newest
         self.decisions.append(Decision(self._t, j, mode, float(scale)))
         self._announce()
 
@@ -338,7 +338,6 @@ class FaultIsolator:
                 st += self._b * (x - st)
                 x = st
         rf[:] = self._stages[-1]
-        self._r_last[:] = r
         self._r_hist[row] = r
         e = rf - self.baseline
         np.abs(tau_filtered, out=self.threshold)

@@ -26,12 +26,15 @@ from __future__ import annotations
 import hashlib
 import math
 import time
+from dataclasses import dataclass
 from typing import Any
 
+import mujoco
 import numpy as np
 
 from ...campaign.distribution import MotionSpec, Scenario
 from ...campaign.plant import JointSensor, build_plant
+from ...control.base import Controller
 from ...detection import (
     ENCODER_19_BIT,
     TORQUE_SENSOR_NOISE,
@@ -41,6 +44,7 @@ from ...detection import (
 )
 from ...indices import GfsIndex
 from ...model.robot import RobotModel, load_robot
+from ...sim.runner import Sensor
 from ...simulation import (
     EpisodeResult,
     FailureEvent,
@@ -180,6 +184,56 @@ def _lost_torque(
     return out
 
 
+@dataclass(frozen=True)
+class ScenarioRun:
+    """What every episode of one scenario shares: the start q0 (rad), the hand reference, the
+    failure schedule, the plant and the scenario's own sensor (None when exact); :meth:`run`
+    simulates a controller on it."""
+
+    robot: RobotModel
+    scenario: Scenario
+    q0: np.ndarray
+    trajectory: Trajectory
+    schedule: FailureSchedule
+    plant: mujoco.MjModel
+    sensor: JointSensor | None
+
+    @classmethod
+    def of(cls, robot: RobotModel, scenario: Scenario) -> ScenarioRun:
+        q0 = np.array(scenario.q0)
+        return cls(
+            robot,
+            scenario,
+            q0,
+            build_trajectory(scenario.motion, hand_position(robot, q0)),
+            build_schedule(robot, scenario),
+            build_plant(robot, scenario.plant),
+            None if scenario.sensor.exact else JointSensor(scenario.sensor),
+        )
+
+    def run(
+        self, controller: Controller, gfs_index: GfsIndex | None, sensor: Sensor | None
+    ) -> EpisodeResult:
+        """The episode of ``controller`` (given the whole reference first), read through
+        ``sensor``; ``gfs_index`` logs 𝓕 (None: one for the scenario's anticipated joints)."""
+        sc, robot = self.scenario, self.robot
+        give_preview(controller, self.trajectory)
+        if gfs_index is None:
+            gfs_index = GfsIndex(robot, list(sc.anticipated), dynamics=symbolic_dynamics(robot))
+        return run_episode(
+            robot,
+            controller,
+            self.trajectory,
+            self.schedule,
+            sc.duration,
+            gfs_index=gfs_index,
+            q0=self.q0,
+            plant=self.plant,
+            sensor=sensor,
+            progress=False,
+        )
+
+
 def run_campaign_episode(
     scenario: Scenario, method: str, detection: str = "oracle"
 ) -> dict[str, Any]:
@@ -192,31 +246,15 @@ def run_campaign_episode(
         if detection not in DETECTION_MODES:
             raise ValueError(f"unknown detection {detection!r}; valid: {DETECTION_MODES}")
         robot = campaign_robot(scenario.robot)
-        q0 = np.array(scenario.q0)
-        trajectory = build_trajectory(scenario.motion, hand_position(robot, q0))
-        schedule = build_schedule(robot, scenario)
-        plant = build_plant(robot, scenario.plant)
-        sensor: JointSensor | EncoderSensor | None
-        sensor = None if scenario.sensor.exact else JointSensor(scenario.sensor)
+        setup = ScenarioRun.of(robot, scenario)
+        sensor: JointSensor | EncoderSensor | None = setup.sensor
         controller = make_controller(robot, method, list(scenario.anticipated))
         if detection in ("observer", "observer_torque"):
             sensor = observer_sensor(scenario, torque=detection == "observer_torque")
             controller = ObservedController(controller, sensor=sensor.model)
-        give_preview(controller, trajectory)
         gfs = GfsIndex(robot, list(scenario.anticipated), dynamics=symbolic_dynamics(robot))
         build_s = time.perf_counter() - t_wall
-        res = run_episode(
-            robot,
-            controller,
-            trajectory,
-            schedule,
-            scenario.duration,
-            gfs_index=gfs,
-            q0=q0,
-            plant=plant,
-            sensor=sensor,
-            progress=False,
-        )
+        res = setup.run(controller, gfs, sensor)
     except Exception as exc:  # building failed: the episode halts at t = 0 with the cause
         outcome: dict[str, Any] = {
             "survived": False,

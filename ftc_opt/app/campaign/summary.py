@@ -431,12 +431,16 @@ def _detection_fields(rec: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def write_detection_summary(campaign_dir: Path, out_dir: Path) -> Path | None:
+def write_detection_summary(
+    campaign_dir: Path, out_dir: Path, code: dict[str, Any] | None = None
+) -> Path | None:
     """For a campaign run with the observer: the detection figures of
     :func:`~.detection.detection_summary` and survival against the oracle campaign of the same
     distribution (``campaigns/<name without _observer or _observer_torque>``), written to
     ``<out_dir>/detection/summary.json`` for ``standard_observer`` and
-    ``<out_dir>/detection/<name>.json`` otherwise; None for an oracle campaign."""
+    ``<out_dir>/detection/<name>.json`` otherwise; None for an oracle campaign. ``code``: the
+    ``{"commit", "dirty"}`` to record (default: :func:`provenance` now); pass the campaign
+    summary's, taken before that summary was written, when both are written in one go."""
     from .detection import detection_summary, survival_against_oracle
 
     meta = campaign_dir / "campaign.json"
@@ -454,6 +458,6 @@ def write_detection_summary(campaign_dir: Path, out_dir: Path) -> Path | None:
     det["campaign"] = name
     det["oracle_campaign"] = base if oracle is not None else None
     det["episodes"] = len(records)
-    det.update(provenance())
+    det.update(provenance() if code is None else code)
     file = "summary" if name == "standard_observer" else name
     return atomic.write_json(out_dir / "detection" / f"{file}.json", det)

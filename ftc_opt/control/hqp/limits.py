@@ -212,8 +212,8 @@ class SelfMotionSpeedLimit(Limit):
     must not drive a joint that may fail to a speed it could not lose. ``speed`` (rad/s, one
     value or one per joint; ``inf`` for none) bounds every joint; the ``anticipated`` joints and
     the currently failed (free) and degraded (torque scale < 1) ones get the lower
-    ``failure_speed``. A joint already
-    faster than its bound (the task level may move it so) must slow down by at least
+    ``failure_speed``. A joint already faster than its bound (the task level may move it so)
+    must slow down by at least
     min(a_dec, (|q̇_j| − v_j)/Δt), with a_dec = ``deceleration`` (rad/s²), rather than reach its
     bound within one step:
 
