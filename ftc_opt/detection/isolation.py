@@ -32,7 +32,9 @@ is asked of it) and then resolved:
   within a physics step, a free or degraded joint under an unbalanced torque moves);
 * as soon as it is seen moving after the onset (a drift of more than ``move_span`` rad over
   those ticks, or a last encoder difference faster than ``move_speed`` rad/s), or after
-  ``lock_ticks`` ticks if it is not locked: **free** when ŝ < ``free_scale``, **degraded**
+  ``lock_ticks`` ticks if it is not locked (with torque sensors, already after
+  ``unheld_ticks`` ticks if the sensor reads no held torque: nothing holds it, so it is not
+  locked): **free** when ŝ < ``free_scale``, **degraded**
   with scale ŝ when ŝ ≤ ``healthy_scale`` (ŝ keeps being refined, and the announced scale
   follows it in steps of ``scale_step``), and **healthy** again (a false detection, reported
   as such) above.
@@ -124,6 +126,7 @@ class IsolationSettings:
     scale_step: float = 0.02
     lock_span: float = 1.5e-4
     lock_ticks: int = 10
+    unheld_ticks: int = 0
     move_span: float = 1e-3
     move_speed: float = 0.1
     unlock_speed: float = 0.1
@@ -414,6 +417,16 @@ class FaultIsolator:
         held = self._r_hist[rows, j] + self._tau_hist[rows, j]
         return bool(abs(float(held.mean())) > float(self._theta0[j]) / math.sqrt(len(rows)))
 
+    def _unheld(self, j: int, since: int, rows: list[int]) -> bool:
+        """Whether a still joint, ``since`` ticks after its onset, can be resolved before the
+        lock window ends: only with torque sensors, after ``unheld_ticks`` ticks (0: never),
+        when its sensor reads no held torque (:meth:`_holds_torque` over ``rows``), so that
+        no brake holds it and it cannot be locked."""
+        n = self.settings.unheld_ticks
+        return (
+            self.torque_sensing and 0 < n <= since and not self._holds_torque(j, rows)
+        )
+
     def _min_excitation(self, j: int) -> float:
         return float(self._theta0[j] ** 2) * 4.0
 
@@ -436,8 +449,9 @@ class FaultIsolator:
             speed = abs(float(qs[0] - qs[1])) / self.dt
             if drift <= s.move_span and speed <= s.move_speed:
                 if since < s.lock_ticks:
-                    return
-                if drift < s.lock_span and self._holds_torque(j, recent):
+                    if not self._unheld(j, since, recent):
+                        return
+                elif drift < s.lock_span and self._holds_torque(j, recent):
                     self._set(j, JointMode.LOCKED)
                     return
             sh = fit.scale(self._min_excitation(j)) if fit is not None else None

@@ -39,6 +39,7 @@ from ...detection import (
     ENCODER_19_BIT,
     TORQUE_SENSOR_NOISE,
     EncoderSensor,
+    IsolationSettings,
     ObservedController,
     SensorModel,
 )
@@ -235,9 +236,13 @@ class ScenarioRun:
 
 
 def run_campaign_episode(
-    scenario: Scenario, method: str, detection: str = "oracle"
+    scenario: Scenario,
+    method: str,
+    detection: str = "oracle",
+    isolation: IsolationSettings | None = None,
 ) -> dict[str, Any]:
-    """Simulate ``scenario`` with ``method``; the record of the module docstring."""
+    """Simulate ``scenario`` with ``method``; the record of the module docstring. ``isolation``
+    replaces the isolator's default settings of the ``detection`` mode (observer modes only)."""
     t_wall = time.perf_counter()
     res: EpisodeResult | None = None
     build_s = math.nan
@@ -251,7 +256,7 @@ def run_campaign_episode(
         controller = make_controller(robot, method, list(scenario.anticipated))
         if detection in ("observer", "observer_torque"):
             sensor = observer_sensor(scenario, torque=detection == "observer_torque")
-            controller = ObservedController(controller, sensor=sensor.model)
+            controller = ObservedController(controller, isolation, sensor=sensor.model)
         gfs = GfsIndex(robot, list(scenario.anticipated), dynamics=symbolic_dynamics(robot))
         build_s = time.perf_counter() - t_wall
         res = setup.run(controller, gfs, sensor)
