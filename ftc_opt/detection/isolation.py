@@ -423,9 +423,7 @@ class FaultIsolator:
         when its sensor reads no held torque (:meth:`_holds_torque` over ``rows``), so that
         no brake holds it and it cannot be locked."""
         n = self.settings.unheld_ticks
-        return (
-            self.torque_sensing and 0 < n <= since and not self._holds_torque(j, rows)
-        )
+        return self.torque_sensing and 0 < n <= since and not self._holds_torque(j, rows)
 
     def _min_excitation(self, j: int) -> float:
         return float(self._theta0[j] ** 2) * 4.0
