@@ -13,7 +13,7 @@ def as_vector(value: ArrayLike, size: int, name: str) -> NDArray[np.float64]:
     arr = np.asarray(value, dtype=np.float64)
     if arr.shape != (size,):
         raise ShapeError(f"{name} must have shape ({size},), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise NonFiniteError(f"{name} contains non-finite values: {arr}")
     return arr
 

@@ -328,6 +328,12 @@ def test_summary_statistics(tmp_path: Path) -> None:
         assert e["n"] == 2
         assert e["survived"] == sum(r["outcome"]["survived"] for r in recs if r["method"] == m)
         assert e["tick_us"]["max"] >= e["tick_us"]["p99"] * 0.97
+        slow = e["slowest_tick_ms"]  # per-episode slowest ticks, from the records themselves
+        walls = [r["timing"]["tick_us"]["max"] / 1e3 for r in recs if r["method"] == m]
+        cpus = [r["timing"]["tick_us"]["cpu_max"] / 1e3 for r in recs if r["method"] == m]
+        assert slow["wall"]["max"] == pytest.approx(max(walls)) == e["tick_us"]["max"] / 1e3
+        assert slow["wall"]["within_bound"] == sum(w <= slow["bound"] for w in walls)
+        assert slow["cpu"]["max"] == pytest.approx(max(cpus)) and max(cpus) <= max(walls)
     pair = s["paired"]["panda"]["osf vs osf_damping"]
     assert sum(pair.values()) == 2
     out = write_summary(tmp_path / "tiny", with_figures=True)

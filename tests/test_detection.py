@@ -478,6 +478,11 @@ def test_selection_modes_are_validated() -> None:
     assert sel.free == (1,) and sel.unlocked == (0, 1, 2, 3, 5, 6)
     assert sel.torque_scale.tolist() == [1, 0, 1, 0.5, 0, 1, 1]
     assert JointSelection(7, (1,), scale=(1,) * 7) == JointSelection(7, (1,))
+    ix = sel.index  # the same partition as integer arrays, read-only
+    assert ix.failed.tolist() == [1, 4] and ix.free.tolist() == [1]
+    assert ix.locked.tolist() == [4] and ix.actuated.tolist() == [0, 2, 3, 5, 6]
+    with pytest.raises(ValueError, match="read-only"):
+        ix.actuated[0] = 1
 
 
 # ----------------------------------------------------------------------------- locked joints

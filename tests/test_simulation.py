@@ -516,7 +516,7 @@ def test_to_json_layout() -> None:
         assert set(ph["limit_violations"]) == {"torque", "joint"}
         assert set(ph["limit_violations"]["torque"]) == {"count", "worst_excess"}
         assert set(ph["limit_violations"]["joint"]) == {"count", "worst_excess_rad"}
-    assert set(doc["tick_us"]) == {"median", "p99", "max"}
+    assert set(doc["tick_us"]) == {"median", "p99", "max", "cpu_max"}
     assert isinstance(doc["machine"], str) and "cores" in doc["machine"]
     json.dumps(doc, allow_nan=False)
 
@@ -536,8 +536,11 @@ def test_log_round_trip(tmp_path: Path) -> None:
     back = EpisodeResult.load_log(tmp_path / "ep.npz")
     for name in ("t", "q", "qd", "tau_cmd", "tau_applied", "x", "x_d", "xdd_star", "gfs"):
         np.testing.assert_array_equal(getattr(back, name), getattr(res, name))
-    for name in ("failed", "locked", "tick_us", "q_min", "q_max", "tau_max"):
+    for name in ("failed", "locked", "tick_us", "tick_cpu_us", "q_min", "q_max", "tau_max"):
         np.testing.assert_array_equal(getattr(back, name), getattr(res, name))
+    # the thread's CPU time is measured inside the wall-time interval of the same tick
+    assert res.tick_cpu_us is not None and (res.tick_cpu_us <= res.tick_us).all()
+    assert (res.tick_cpu_us > 0).all()
     assert back.failed.dtype == bool
     assert (back.completed, back.halt, back.phase_bounds) == (True, None, (0.02, 0.04))
     assert back.joint_names == res.joint_names and back.anticipated == ("panda_joint2",)

@@ -30,6 +30,22 @@ from ..errors import SelectionError
 from .robot import RobotModel
 
 
+def _index_array(ix: tuple[int, ...]) -> NDArray[np.intp]:
+    a = np.array(ix, dtype=np.intp)
+    a.flags.writeable = False
+    return a
+
+
+@dataclass(frozen=True)
+class SelectionIndex:
+    """Index arrays of a :class:`JointSelection` (see :attr:`JointSelection.index`)."""
+
+    failed: NDArray[np.intp]
+    free: NDArray[np.intp]
+    locked: NDArray[np.intp]
+    actuated: NDArray[np.intp]
+
+
 @dataclass(frozen=True)
 class JointSelection:
     """The partition of k joints into ``actuated`` and ``failed`` (or anticipated) joints;
@@ -156,6 +172,14 @@ class JointSelection:
     def actuated(self) -> tuple[int, ...]:
         """Indices of the joints with torque, ascending (computed once per selection)."""
         return tuple(i for i in range(self.k) if i not in self.failed)
+
+    @functools.cached_property
+    def index(self) -> SelectionIndex:
+        """The failed, free, locked and actuated joints as read-only integer arrays (for
+        indexing NumPy arrays in the control loop without converting a tuple every tick)."""
+        return SelectionIndex(
+            *(_index_array(ix) for ix in (self.failed, self.free, self.locked, self.actuated))
+        )
 
     @property
     def S(self) -> NDArray[np.float64]:

@@ -125,6 +125,8 @@ class ProxsuiteBackend(QpBackend):
         self.max_iter = max_iter
         self.max_iter_in = max_iter_in
         self._qp: Any = None  # proxsuite.proxqp.dense.QP (the build is chosen at import)
+        self._settings: Any = None  # its settings, held to set max_iter without a lookup
+        self._limit = -1  # the max_iter its settings hold
         self._shape: tuple[int, int, int] | None = None
 
     def _make(self, p: QpProblem) -> Any:
@@ -149,6 +151,8 @@ class ProxsuiteBackend(QpBackend):
         s.eps_duality_gap_abs = 1e-6
         s.eps_duality_gap_rel = 1e-6
         qp.init(p.H, p.g, p.A, p.b, p.C, p.l, p.u, p.lb, p.ub)
+        self._settings = s
+        self._limit = s.max_iter
         return qp
 
     def solve(self, problem: QpProblem, max_iter: int | None = None) -> QpSolution:
@@ -172,22 +176,29 @@ class ProxsuiteBackend(QpBackend):
                 problem.ub,
                 update_preconditioner=False,
             )
-        qp.settings.max_iter = self.max_iter if max_iter is None else max(1, int(max_iter))
+        limit = self.max_iter if max_iter is None else max(1, int(max_iter))
+        if limit != self._limit:
+            self._settings.max_iter = self._limit = limit
         qp.solve()
         res = qp.results
-        status = res.info.status
-        ok = status == _SOLVED
+        info = res.info
+        status = info.status
         z = np.array(res.x)
-        code = _PROX_CODES.get(status, QpStatus.FAILED)
-        if ok and not np.isfinite(z).all():
-            ok, code = False, QpStatus.NOT_FINITE
+        if status == _SOLVED:
+            ok, code, name = True, QpStatus.SOLVED, "PROXQP_SOLVED"
+            if not np.isfinite(z).all():
+                ok, code = False, QpStatus.NOT_FINITE
+        else:
+            ok = False
+            code = _PROX_CODES.get(status, QpStatus.FAILED)
+            name = _STATUS_NAMES.get(status, "unknown")
         if not ok:
             self._qp = None  # a failed solve leaves a poor iterate: start the next one cold
         return QpSolution(
             found=ok,
-            status=_STATUS_NAMES.get(status, "unknown"),
+            status=name,
             z=z,
-            iterations=int(res.info.iter),
+            iterations=int(info.iter),
             solve_us=(time.perf_counter_ns() - t0) / 1e3,
             code=code,
         )

@@ -57,6 +57,7 @@ LOG_COLUMNS: tuple[LogColumn, ...] = (
     LogColumn("failed", "k", bool),  # the controller's view of the schedule
     LogColumn("locked", "k", bool),
     LogColumn("tick_us", 1, float),  # µs, wall time of controller.compute
+    LogColumn("tick_cpu_us", 1, float, math.nan),  # µs, the thread's CPU time in it
 )
 """The per-tick arrays of a log, in file order."""
 
@@ -102,7 +103,9 @@ class EpisodeResult:
     (m) hand position and reference; ``xdd_star`` (m/s^2) the controller's ẍ*; ``gfs``
     ((m/s^2)^2) 𝓕 of the anticipated joints at (q, q̇, ẍ*), NaN when none is logged; ``failed``,
     ``locked`` (bool, n x k) the controller's view of the schedule at the tick; ``tick_us`` (µs)
-    the wall time of ``controller.compute``. A tick whose command was not applied (halt before
+    the wall time of ``controller.compute`` and ``tick_cpu_us`` (µs) the CPU time the calling
+    thread spent in it (the wall time less what the operating system gave other processes; NaN
+    in logs written before it was recorded). A tick whose command was not applied (halt before
     or during the call) is not logged.
     """
 
@@ -132,6 +135,7 @@ class EpisodeResult:
     duration: float
     wall_time_s: float = math.nan
     gfs_time_s: float = 0.0
+    tick_cpu_us: NDArray[np.float64] | None = None
 
     # ------------------------------------------------------------------ derived
     @property
@@ -193,7 +197,11 @@ class EpisodeResult:
         """Read a log written by :meth:`save_log`."""
         with np.load(Path(path), allow_pickle=False) as z:
             meta = json.loads(str(z["meta"]))
-            arrays = {c.name: z[c.name] for c in LOG_COLUMNS}
+            n = len(z["t"])
+            arrays = {
+                c.name: z[c.name] if c.name in z.files else np.full(n, c.fill, dtype=c.dtype)
+                for c in LOG_COLUMNS
+            }
             limits = {name: z[name] for name in LIMIT_ARRAYS}
         pb = meta["phase_bounds"]
         wall = meta["wall_time_s"]

@@ -7,7 +7,9 @@ without anticipated joints); maximum speed (rad/s) and maximum |commanded torque
 joints failed at each tick (None if no joint was failed in the phase); limit violations counted
 over (tick, joint) samples: torque when |τ_cmd| > tau_max (worst excess in N m), joint when q is
 outside [q_min, q_max] (worst excess in rad; 0.0 when none). ``tick_us``: median, 99th
-percentile and maximum of the controller time per tick (µs).
+percentile and maximum of the controller's wall time per tick (µs), and ``cpu_max``, the largest
+CPU time of the controller's thread in one tick (µs; None when not recorded): a tick's wall time
+also holds what the operating system gave other processes meanwhile, its CPU time does not.
 """
 
 from __future__ import annotations
@@ -87,6 +89,12 @@ def _phase_metrics(res: EpisodeResult, sel: NDArray[np.bool_]) -> dict[str, Any]
     }
 
 
+def _cpu_max(cpu_us: NDArray[np.float64] | None) -> float | None:
+    if cpu_us is None or cpu_us.size == 0 or np.isnan(cpu_us).all():
+        return None
+    return float(np.nanmax(cpu_us))
+
+
 def episode_metrics(res: EpisodeResult) -> dict[str, Any]:
     """``completed``, ``halt``, ``phases`` and ``tick_us`` of a log (see the module docstring),
     JSON-ready."""
@@ -96,9 +104,10 @@ def episode_metrics(res: EpisodeResult) -> dict[str, Any]:
             "median": float(np.median(res.tick_us)),
             "p99": float(np.percentile(res.tick_us, 99)),
             "max": float(np.max(res.tick_us)),
+            "cpu_max": _cpu_max(res.tick_cpu_us),
         }
         if res.n_ticks
-        else {"median": None, "p99": None, "max": None}
+        else {"median": None, "p99": None, "max": None, "cpu_max": None}
     )
     return jsonable(
         {

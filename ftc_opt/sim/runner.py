@@ -378,6 +378,7 @@ def run_episode(
     L_t, L_q, L_qd, L_tau, L_app = (cols[c] for c in ("t", "q", "qd", "tau_cmd", "tau_applied"))
     L_x, L_xd, L_xdd, L_gfs = (cols[c] for c in ("x", "x_d", "xdd_star", "gfs"))
     L_failed, L_locked, L_us = (cols[c] for c in ("failed", "locked", "tick_us"))
+    L_cpu = cols["tick_cpu_us"]
 
     show = duration > 5.0 if progress is None else bool(progress)
     label = f"{robot.name}/{getattr(controller, 'name', 'controller')}"
@@ -387,6 +388,7 @@ def run_episode(
     halt: dict[str, Any] | None = None
     n_logged = 0
     perf = time.perf_counter_ns
+    cpu = time.thread_time_ns
     gfs_ns = 0
     wall0 = perf()
     try:
@@ -424,6 +426,7 @@ def run_episode(
                     np.copyto(qd, qvel)
                 seg = sim.seg
                 t0 = perf()
+                c0 = cpu()
                 try:
                     if sensor is not None:
                         sensor.measure(qpos, qvel, q, qd)
@@ -431,6 +434,7 @@ def run_episode(
                         torque_sensor.measure_torque(drive, st.tau_measured)
                     st.update(q, qd)
                     cmd = controller.compute(st, ref, seg.failed, t)
+                    c1 = cpu()
                     t1 = perf()
                     if type(cmd) is not np.ndarray:
                         cmd = np.asarray(cmd, dtype=float)
@@ -452,6 +456,7 @@ def run_episode(
                 L_failed[i] = seg.failed_mask
                 L_locked[i] = seg.locked_mask
                 L_us[i] = (t1 - t0) * 1e-3
+                L_cpu[i] = (c1 - c0) * 1e-3
             try:
                 if sub == 0:
                     if gfs is not None:

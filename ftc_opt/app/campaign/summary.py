@@ -9,7 +9,11 @@ the scenario or the plant error was too hard for the controller even healthy), s
 down by failing joint, failure mode, motion, start posture, plant and sensor, paired comparisons
 (episodes one method survives and the other does not), the failure-phase RMS and maximum hand
 error and mean 𝓕 over survived episodes, controller tick time (median and p99 from merged
-per-episode histograms, exact maximum) and the number of episodes ended by an exception.
+per-episode histograms, exact maximum), the slowest tick of each episode (``slowest_tick_ms``:
+median, p95 and maximum over the episodes, and how many stayed within
+:data:`SLOWEST_TICK_BOUND_MS`, of wall time and, where recorded, of the controller thread's CPU
+time, which leaves out what the operating system gave other processes) and the number of
+episodes ended by an exception.
 
 ``digest`` is a SHA-256 over the canonical JSON of every episode's ``outcome`` (with its scenario
 id and method), in a fixed order: two runs of the same campaign agree bit for bit iff their
@@ -34,6 +38,8 @@ from .engine import CampaignStore
 from .episode import TICK_BINS
 
 Z95 = 1.959963984540054
+SLOWEST_TICK_BOUND_MS = 5.0
+"""The bound every episode's slowest tick is held to (ms; 2.5 control periods at 500 Hz)."""
 
 
 def wilson(s: int, n: int, z: float = Z95) -> tuple[float, float]:
@@ -113,6 +119,21 @@ def _median(xs: list[float]) -> float | None:
     return float(np.median(xs)) if xs else None
 
 
+def _slowest(us: list[float]) -> dict[str, Any] | None:
+    """Median, p95 and maximum (ms) of per-episode slowest ticks (µs), and the episodes within
+    :data:`SLOWEST_TICK_BOUND_MS`; None without any."""
+    if not us:
+        return None
+    ms = np.asarray(us) * 1e-3
+    return {
+        "median": float(np.median(ms)),
+        "p95": float(np.percentile(ms, 95)),
+        "max": float(ms.max()),
+        "episodes": len(us),
+        "within_bound": int((ms <= SLOWEST_TICK_BOUND_MS).sum()),
+    }
+
+
 def summarise(records: list[dict[str, Any]]) -> dict[str, Any]:
     """The summary dictionary (keys in the module docstring) of a list of episode records."""
     groups: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
@@ -130,6 +151,8 @@ def summarise(records: list[dict[str, Any]]) -> dict[str, Any]:
         )
         hist: dict[int, int] = defaultdict(int)
         tick_max = 0.0
+        slowest_wall: list[float] = []
+        slowest_cpu: list[float] = []
         rms, emax, gfs = [], [], []
         crashed = 0
         for r in recs:
@@ -148,6 +171,10 @@ def summarise(records: list[dict[str, Any]]) -> dict[str, Any]:
             tmax = r["timing"]["tick_us"].get("max")
             if tmax is not None:
                 tick_max = max(tick_max, float(tmax))
+                slowest_wall.append(float(tmax))
+            cmax = r["timing"]["tick_us"].get("cpu_max")
+            if cmax is not None:
+                slowest_cpu.append(float(cmax))
             fp = out["phases"].get("failure")
             if ok and fp:
                 rms.append(fp["rms_error_mm"])
@@ -179,6 +206,11 @@ def summarise(records: list[dict[str, Any]]) -> dict[str, Any]:
                 "median": _capped(_hist_percentile(hist, 50), tick_max),
                 "p99": _capped(_hist_percentile(hist, 99), tick_max),
                 "max": tick_max if hist else None,
+            },
+            "slowest_tick_ms": {
+                "bound": SLOWEST_TICK_BOUND_MS,
+                "wall": _slowest(slowest_wall),
+                "cpu": _slowest(slowest_cpu),
             },
         }
     paired: dict[str, dict[str, dict[str, int]]] = defaultdict(dict)
@@ -251,6 +283,32 @@ def markdown(summary: dict[str, Any], name: str) -> str:
                 f" | {_num(sv['gfs_mean_mean'], '.3g')} | {_num(t['median'], '.0f')} / "
                 f"{_num(t['p99'], '.0f')} / {_num(t['max'], '.0f')} |"
             )
+    lines += [
+        "",
+        f"Slowest tick of each episode (ms): median / p95 / max over the episodes, and the "
+        f"episodes within {SLOWEST_TICK_BOUND_MS:g} ms; wall time, and the controller thread's "
+        "CPU time where recorded (it leaves out what the machine gave other processes).",
+        "",
+        "| robot | method | wall | within | CPU | within |",
+        "|---|---|---|---|---|---|",
+    ]
+    for robot in summary["robots"]:
+        for m, per in meth.items():
+            e = per.get(robot)
+            if e is None or "slowest_tick_ms" not in e:
+                continue
+            cells = []
+            for kind in ("wall", "cpu"):
+                x = e["slowest_tick_ms"][kind]
+                cells += (
+                    ["–", "–"]
+                    if x is None
+                    else [
+                        f"{x['median']:.2f} / {x['p95']:.2f} / {x['max']:.2f}",
+                        f"{x['within_bound']}/{x['episodes']}",
+                    ]
+                )
+            lines.append(f"| {robot} | {m} | " + " | ".join(cells) + " |")
     for key in ("joint", "mode", "motion", "start", "plant", "sensor", "failures"):
         for robot in summary["robots"]:
             labels = sorted(

@@ -20,6 +20,49 @@ from .tasks import TaskTerms
 Array = NDArray[np.float64]
 
 
+def flat_level_problem(k: int, n_eq: int, n_in: int) -> tuple[QpProblem, Array]:
+    """A zeroed level QP over k variables with ``n_eq`` equalities and ``n_in`` torque rows
+    whose H, g, A, b, C, l and u are views of one flat buffer, returned with it: one sum of
+    the buffer tells whether all of them are finite."""
+    sizes = (k * k, k, n_eq * k, n_eq, n_in * k, n_in, n_in)
+    buf = np.zeros(sum(sizes))
+    parts = []
+    at = 0
+    for n in sizes:
+        parts.append(buf[at : at + n])
+        at += n
+    H, g, A, b, C, lo, hi = parts
+    prob = QpProblem(
+        H=H.reshape(k, k),
+        g=g,
+        A=A.reshape(n_eq, k),
+        b=b,
+        C=C.reshape(n_in, k),
+        l=lo,
+        u=hi,
+        lb=np.zeros(k),
+        ub=np.zeros(k),
+    )
+    return prob, buf
+
+
+def torque_rows(
+    st: RobotState, act: JointSelection, tau_lim: Array, out: tuple[Array, Array, Array]
+) -> tuple[Array, Array, Array]:
+    """The torque rows of the actuated joints U, written into ``out`` = (C, l, u):
+    C = A_U, l = −τ_lim,U − h_U, u = τ_lim,U − h_U (so that l ≤ C q̈ ≤ u)."""
+    U = act.index.actuated
+    C, lo, hi = out
+    np.take(st.A, U, axis=0, out=C, mode="clip")
+    h_U = st.h[U]
+    np.take(tau_lim, U, out=lo, mode="clip")
+    np.negative(lo, out=lo)
+    lo -= h_U
+    np.take(tau_lim, U, out=hi, mode="clip")
+    hi -= h_U
+    return out
+
+
 def level_qp(
     st: RobotState,
     act: JointSelection,
@@ -29,29 +72,34 @@ def level_qp(
     ub: Array,
     tau_lim: Array,
     out: QpProblem | None = None,
+    rows: tuple[Array, Array, Array] | None = None,
 ) -> QpProblem:
     """The QP of one level: minimise Σ ‖C q̈ − d‖² (+ μ‖q̈ − r‖² damping, + ε‖Γ‖² with
     Γ = A q̈ + h) over the ``terms``, subject to the failed joints' constraints, then the
     ``kept`` optima C q̈ = c of the levels above, the torque rows (limits ``tau_lim``, N m) and
-    lb ≤ q̈ ≤ ub. Written into ``out`` when given (its sizes must match)."""
+    lb ≤ q̈ ≤ ub. Written into ``out`` when given (its sizes must match); ``rows`` are the
+    torque rows of :func:`torque_rows` when already computed at this state."""
     k = st.q.shape[0]
-    F, L, U = list(act.free), list(act.locked), list(act.actuated)
-    n_eq = len(F) + len(L) + sum(C.shape[0] for C, _ in kept)
+    ix = act.index
+    F, L = ix.free, ix.locked
+    n_f, n_l = F.shape[0], L.shape[0]
     if out is None:
+        n_eq = n_f + n_l + sum(C.shape[0] for C, _ in kept)
+        n_u = ix.actuated.shape[0]
         out = QpProblem(
             H=np.zeros((k, k)),
             g=np.zeros(k),
             A=np.zeros((n_eq, k)),
             b=np.zeros(n_eq),
-            C=np.zeros((len(U), k)),
-            l=np.zeros(len(U)),
-            u=np.zeros(len(U)),
+            C=np.zeros((n_u, k)),
+            l=np.zeros(n_u),
+            u=np.zeros(n_u),
             lb=np.zeros(k),
             ub=np.zeros(k),
         )
     H, g = out.H, out.g
-    H[:] = 0.0
-    g[:] = 0.0
+    H.fill(0.0)
+    g.fill(0.0)
     diag = H.reshape(-1)[:: k + 1]
     eps = 0.0
     for tt in terms:
@@ -67,25 +115,28 @@ def level_qp(
         H += eps * (st.A.T @ st.A)
         g += eps * (st.A.T @ st.h)
     row = 0
-    if F:
-        out.A[: len(F)] = st.A[F]
-        np.negative(st.h[F], out=out.b[: len(F)])
-        row = len(F)
-    if L:
-        rows = out.A[row : row + len(L)]
-        rows[:] = 0.0
-        rows[np.arange(len(L)), L] = 1.0  # q̈_L = 0
-        out.b[row : row + len(L)] = 0.0
-        row += len(L)
+    if n_f:
+        np.take(st.A, F, axis=0, out=out.A[:n_f], mode="clip")
+        np.negative(st.h[F], out=out.b[:n_f])
+        row = n_f
+    if n_l:
+        block = out.A[row : row + n_l]
+        block.fill(0.0)
+        block[np.arange(n_l), L] = 1.0  # q̈_L = 0
+        out.b[row : row + n_l] = 0.0
+        row += n_l
     for C, c in kept:
         m = C.shape[0]
         out.A[row : row + m] = C
         out.b[row : row + m] = c
         row += m
-    if U:
-        out.C[:] = st.A[U]
-        out.l[:] = -tau_lim[U] - st.h[U]
-        out.u[:] = tau_lim[U] - st.h[U]
+    if out.C.shape[0]:
+        if rows is None:
+            torque_rows(st, act, tau_lim, (out.C, out.l, out.u))
+        else:
+            out.C[:] = rows[0]
+            out.l[:] = rows[1]
+            out.u[:] = rows[2]
     out.lb[:] = lb
     out.ub[:] = ub
     return out

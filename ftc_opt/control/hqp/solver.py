@@ -50,10 +50,15 @@ from ...qp import QpBackend, QpProblem, QpSolution, QpStatus, make_backend
 from ...trajectories import TaskReference
 from ..base import Controller, TaskGains
 from .limits import Limit
-from .problems import level_qp, relaxation_qp
+from .problems import flat_level_problem, level_qp, relaxation_qp, torque_rows
 from .tasks import GfsTask, Task, TaskTerms, TickContext
 
 Array = NDArray[np.float64]
+
+
+def _box_has_nan(lb: Array, ub: Array) -> bool:
+    """True when the box holds a NaN (it may hold ±inf)."""
+    return math.isnan(float(lb.sum())) or math.isnan(float(ub.sum()))
 
 
 def _finite(p: QpProblem) -> bool:
@@ -66,7 +71,7 @@ def _finite(p: QpProblem) -> bool:
     total += float(p.C.sum()) + float(p.l.sum()) + float(p.u.sum())
     if not math.isfinite(total):
         return False
-    return not (math.isnan(float(p.lb.sum())) or math.isnan(float(p.ub.sum())))
+    return not _box_has_nan(p.lb, p.ub)
 
 
 class HqpStatus(enum.Enum):
@@ -181,6 +186,7 @@ class HierarchicalQP(Controller):
         self._ub_low = np.zeros(k)
         self._eye = np.eye(k)
         self.last_result: HqpResult | None = None
+        self._rows: tuple[Array, Array, Array] | None = None  # this tick's torque rows
         self._new_backends()
 
     def _outer_limit(self, backend: QpBackend, iterations: int) -> int:
@@ -192,7 +198,10 @@ class HierarchicalQP(Controller):
         self._backends: list[QpBackend] = [
             make_backend(self.backend_name) for _ in range(len(self.levels) + 2)
         ]
-        self._problems: dict[tuple[int, int, int], QpProblem] = {}
+        # per (level, equalities, torque rows): the level's QP over one flat buffer (its sum
+        # tells whether the data are finite), and the tick's torque rows per row count
+        self._problems: dict[tuple[int, int, int], tuple[QpProblem, Array]] = {}
+        self._torque_rows: dict[int, tuple[Array, Array, Array]] = {}
 
     # ------------------------------------------------------------------ configuration
     def set_torque_scale(self, scale: ArrayLike) -> None:
@@ -284,10 +293,15 @@ class HierarchicalQP(Controller):
         ub: Array,
     ) -> tuple[QpProblem, QpSolution]:
         n_eq = len(ctx.actuation.failed) + sum(C.shape[0] for C, _ in kept)
-        key = (i, n_eq, len(ctx.actuation.actuated))
-        prob = self.level_problem(ctx, terms, kept, lb, ub, self._problems.get(key))
-        self._problems[key] = prob
-        if not _finite(prob):  # a NaN reference or state: no solver is asked (bounded tick)
+        n_u = len(ctx.actuation.actuated)
+        key = (i, n_eq, n_u)
+        entry = self._problems.get(key)
+        if entry is None:
+            entry = self._problems[key] = flat_level_problem(self.k, n_eq, n_u)
+        prob, buf = entry
+        level_qp(ctx.state, ctx.actuation, terms, kept, lb, ub, self._tau_lim, prob, self._rows)
+        # a NaN reference or state: no solver is asked (bounded tick)
+        if not math.isfinite(float(buf.sum())) or _box_has_nan(lb, ub):
             return prob, QpSolution(False, "not finite", np.zeros(self.k), code=QpStatus.NOT_FINITE)
         if self._remaining <= 0:
             return prob, QpSolution(False, "budget spent", np.zeros(self.k), code=QpStatus.MAX_ITER)
@@ -320,9 +334,14 @@ class HierarchicalQP(Controller):
         else:
             self._tau_lim[:] = self._tau_lim_base
         k = self.k
+        n_u = len(actuation.actuated)
+        rows = self._torque_rows.get(n_u)
+        if rows is None:
+            rows = self._torque_rows[n_u] = (np.zeros((n_u, k)), np.zeros(n_u), np.zeros(n_u))
+        self._rows = torque_rows(st, actuation, self._tau_lim, rows)
         lb, ub = self.limit_box(ctx)
         slack = 0.0
-        if np.any(lb > ub):
+        if (lb > ub).any():
             lb, ub, slack = self.limit_relaxation(ctx, lb, ub)
         kept: list[tuple[Array, Array]] = []
         results: list[LevelResult] = []
@@ -380,8 +399,9 @@ class HierarchicalQP(Controller):
         else:
             qdd = z.copy()
             tau[:] = st.A @ qdd + st.h
-        tau[~np.isfinite(tau)] = 0.0  # only with a non-finite state (SAFE_TORQUE)
-        tau[list(actuation.failed)] = 0.0
+        if not math.isfinite(float(tau.sum())):  # only with a non-finite state (SAFE_TORQUE)
+            tau[~np.isfinite(tau)] = 0.0
+        tau[actuation.index.failed] = 0.0
         np.clip(tau, -self._tau_lim, self._tau_lim, out=tau)
         if actuation.scale:  # a degraded actuator delivers s of its command: command Γ / s
             U = list(actuation.actuated)
