@@ -32,12 +32,16 @@ is asked of it) and then resolved:
   within a physics step, a free or degraded joint under an unbalanced torque moves);
 * as soon as it is seen moving after the onset (a drift of more than ``move_span`` rad over
   those ticks, or a last encoder difference faster than ``move_speed`` rad/s), or after
-  ``lock_ticks`` ticks if it is not locked (with torque sensors, already after
-  ``unheld_ticks`` ticks if the sensor reads no held torque: nothing holds it, so it is not
-  locked): **free** when ŝ < ``free_scale``, **degraded**
+  ``lock_ticks`` ticks if it is not locked: **free** when ŝ < ``free_scale``, **degraded**
   with scale ŝ when ŝ ≤ ``healthy_scale`` (ŝ keeps being refined, and the announced scale
   follows it in steps of ``scale_step``), and **healthy** again (a false detection, reported
-  as such) above.
+  as such) above;
+* with torque sensors and ``unheld_ticks`` > 0, a still joint whose sensor reads no held torque
+  over the ticks since the onset is announced **free** already after ``unheld_ticks`` ticks if
+  ŝ < ``free_scale`` (nothing holds it, so no brake does; any other ŝ waits for the lock
+  window), and checked once more when the lock window has passed: still and now reading a
+  held torque, it is **locked** (a brake holding very little is told from noise only by the
+  longer mean).
 
 Recovery. A joint announced free or locked is *probed*: the controller's command there (zero) is
 replaced by a square wave of amplitude ``probe_fraction`` τ_max,j and period ``probe_period``,
@@ -240,6 +244,7 @@ class FaultIsolator:
         self._qd_hist = np.zeros((n, k))
         self._n = 0  # ticks seen
         self._fits: dict[int, ScaleFit] = {}
+        self._provisional: set[int] = set()  # announced free before the end of the lock window
         self._probe_fits: dict[int, ScaleFit] = {}
         self._since: dict[int, int] = {}  # tick of the last mode change
         self._announced_scale = np.ones(k)
@@ -291,6 +296,7 @@ class FaultIsolator:
         self.modes[j] = mode
         self._healthy[j] = mode is JointMode.HEALTHY
         self._since[j] = self._n
+        self._provisional.discard(j)
         self._announced_scale[j] = scale if mode is JointMode.DEGRADED else 1.0
         if mode in (JointMode.FREE, JointMode.LOCKED):
             self._probe_fits[j] = self._new_fit(self._forget, friction=False)
@@ -428,6 +434,30 @@ class FaultIsolator:
     def _min_excitation(self, j: int) -> float:
         return float(self._theta0[j] ** 2) * 4.0
 
+    def _window(self, j: int) -> tuple[int, list[int], float, float]:
+        """Ticks since joint j's onset, the rows of the newest min(since, ``lock_ticks``) of
+        them, the drift of its position over them (mean of the newest three samples against
+        the oldest three) and its last encoder speed (rad/s)."""
+        s = self.settings
+        n_h = s.history
+        since = min(self._n - int(self._onset[j]) - 1, n_h - 1)
+        recent = [(self._n - 1 - i) % n_h for i in range(max(2, min(since, s.lock_ticks)))]
+        qs = self._q_hist[recent, j]  # newest first
+        m = max(1, min(3, len(qs) // 3))
+        drift = abs(float(qs[:m].mean() - qs[-m:].mean()))
+        return since, recent, drift, abs(float(qs[0] - qs[1])) / self.dt
+
+    def _locks(self, j: int, since: int, recent: list[int], drift: float, speed: float) -> bool:
+        """Whether joint j, still over a whole lock window after its onset, is held."""
+        s = self.settings
+        return (
+            since >= s.lock_ticks
+            and drift <= s.move_span
+            and speed <= s.move_speed
+            and drift < s.lock_span
+            and self._holds_torque(j, recent)
+        )
+
     def _follow(self, j: int, e: float, tau_prev: float, qd: float) -> None:
         s = self.settings
         mode = self.modes[j]
@@ -436,25 +466,25 @@ class FaultIsolator:
             fit.add(tau_prev, e, qd)
         elapsed = self._n - self._since[j]
         if mode is JointMode.PENDING:
-            n_h = s.history
-            since = min(self._n - int(self._onset[j]) - 1, n_h - 1)  # ticks after the onset
-            if since < 2:
+            if self._n - int(self._onset[j]) - 1 < 2:  # ticks after the onset
                 return
-            recent = [(self._n - 1 - i) % n_h for i in range(min(since, s.lock_ticks))]
-            qs = self._q_hist[recent, j]  # newest first
-            m = max(1, min(3, len(qs) // 3))
-            drift = abs(float(qs[:m].mean() - qs[-m:].mean()))
-            speed = abs(float(qs[0] - qs[1])) / self.dt
+            since, recent, drift, speed = self._window(j)
+            early = False
             if drift <= s.move_span and speed <= s.move_speed:
                 if since < s.lock_ticks:
                     if not self._unheld(j, since, recent):
                         return
-                elif drift < s.lock_span and self._holds_torque(j, recent):
+                    early = True
+                elif self._locks(j, since, recent, drift, speed):
                     self._set(j, JointMode.LOCKED)
                     return
             sh = fit.scale(self._min_excitation(j)) if fit is not None else None
             if sh is None or sh < s.free_scale:
                 self._set(j, JointMode.FREE, 0.0)
+                if early:  # checked again once the lock window has passed
+                    self._provisional.add(j)
+            elif early:  # only a free joint is resolved before the lock window ends
+                return
             elif sh <= s.healthy_scale:
                 self._set(j, JointMode.DEGRADED, min(sh, 1.0))
             else:
@@ -472,6 +502,13 @@ class FaultIsolator:
             elif abs(sh - self._announced_scale[j]) > s.scale_step:
                 self._set(j, JointMode.DEGRADED, sh)
             return
+        if j in self._provisional:
+            since, recent, drift, speed = self._window(j)
+            if since >= s.lock_ticks:
+                self._provisional.discard(j)
+                if self._locks(j, since, recent, drift, speed):
+                    self._set(j, JointMode.LOCKED)
+                    return
         if mode is JointMode.LOCKED and abs(qd) > s.unlock_speed:
             self._set(j, JointMode.HEALTHY)
             return
