@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import copy
 import functools
+from dataclasses import replace
 
 import mujoco
 import numpy as np
@@ -20,6 +21,7 @@ from ftc_opt.control.base import Controller
 from ftc_opt.control.hqp import gfs_hqp
 from ftc_opt.control.osf import OsfController
 from ftc_opt.detection import (
+    TORQUE_SENSOR_ISOLATION,
     TORQUE_SENSOR_NOISE,
     EncoderSensor,
     IsolationSettings,
@@ -104,11 +106,12 @@ def _episode(
     duration: float = 1.2,
     moving: bool = False,
     sensing: SensorModel | None = None,
+    settings: IsolationSettings | None = None,
     **kw: object,
 ):
     r = robot(ROBOT)
     sensing = sensing or SensorModel()
-    ctl = ObservedController(make_controller(r, "osf_damping", []), sensor=sensing)
+    ctl = ObservedController(make_controller(r, "osf_damping", []), settings, sensor=sensing)
     x0 = hand_position(r, r.home)
     traj = Circle(x0, 0.05, 2.0, (1.0, 0.0, 0.0), (0.0, 0.0, 1.0)) if moving else Regulation(x0)
     res = run_episode(
@@ -322,6 +325,16 @@ def test_torque_sensing_tells_a_still_free_joint_from_a_locked_one() -> None:
     modes = _modes(ctl, 3)
     assert modes and modes[-1][1] is JointMode.FREE, modes
     assert all(m is not JointMode.LOCKED for _, m, _ in modes)
+    # resolved free as soon as the sensor has read no held torque for unheld_ticks ticks, not
+    # at the end of the lock window (what it takes without the unheld test)
+    s, dt = TORQUE_SENSOR_ISOLATION, 0.002
+    (t_pending,) = [t for t, m, _ in modes if m is JointMode.PENDING]
+    t_free = next(t for t, m, _ in modes if m is JointMode.FREE)
+    assert t_free - t_pending < (s.lock_ticks - 2) * dt, modes
+    ctl_late, _ = _episode(events, 0.6, sensing=TORQUE_SENSING, settings=replace(s, unheld_ticks=0))
+    late = _modes(ctl_late, 3)
+    assert [m for _, m, _ in late][-1] is JointMode.FREE, late
+    assert late[-1][0] - late[0][0] >= (s.lock_ticks - 2) * dt, late
     ctl, _ = _episode(events, 0.6)  # the observer: the joint moves as if healthy
     assert _modes(ctl, 3) == []
     # in motion the brake is found, then its release, and nothing after it

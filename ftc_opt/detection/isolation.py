@@ -171,12 +171,16 @@ TORQUE_SENSOR_ISOLATION = IsolationSettings(
     threshold_relative=0.02,
     threshold_velocity=0.0,
     baseline_time=1e6,
+    unheld_ticks=3,
 )
 """Thresholds for the torque-sensor mismatch m = τ̃ − τ (N m): no model error reaches it, so the
 floor is the sensor noise (σ_τ = 0.05 N m through the residual filter, about 0.022 N m, times 7),
 with 2 % of the command for a sensor's gain error, and no baseline (a time constant of 10⁶ s):
 there is no slow model error to absorb, and a baseline would absorb a brake's slowly growing
-torque instead and announce its release as a fault. The other settings are the observer's."""
+torque instead and announce its release as a fault. A still joint whose sensor reads no held
+torque is announced free after 3 ticks (``unheld_ticks``, chosen on the `tuning` campaign:
+results/tuning/isolation_torque) instead of at the end of the lock window. The other settings
+are the observer's."""
 
 
 class FaultIsolator:
