@@ -920,3 +920,28 @@ def test_failed_joint_task_holds_where_the_joint_failed_within_its_preview_bound
     box = lim.bounds(ctx(st, np.zeros(3), failed))
     assert np.isinf(box[0][3]) and np.isinf(box[1][3])
     assert np.isfinite(lim.last_bounds[1][3])
+
+
+def test_reset_forgets_the_previous_episode_and_its_warm_up(shipped: str) -> None:
+    """After reset(q0) a used controller commands, bit for bit, what a fresh one does: the
+    warm-up tick and an earlier episode (warm starts, a failed joint's hold, the last result)
+    leave nothing behind."""
+    r = robot(shipped)
+    states = list(near_home(shipped, 12, seed=17))
+    failed = JointSelection(K, (1,))
+
+    def episode(hqp: HierarchicalQP) -> list[bytes]:
+        hqp.reset(r.home)
+        assert hqp.last_result is None
+        st, out = RobotState(r), []
+        for i, (q, qd, xdd) in enumerate(states):
+            st.update(q, qd)
+            act = failed if i >= 6 else JointSelection(K, ())
+            out.append(hqp.solve(st, xdd, act).tau.tobytes())
+        return out
+
+    fresh = episode(make_hqp(shipped, settings=HqpSettings(failed_joint_damping=5.0)))
+    used = make_hqp(shipped, settings=HqpSettings(failed_joint_damping=5.0))
+    episode(used)
+    used.reset(r.random_configuration(np.random.default_rng(4)))
+    assert episode(used) == fresh

@@ -91,8 +91,12 @@ class HqpSettings:
     failed_joint_box: bool = True  # False: no hard limit box on failed joints (steer instead)
     self_motion_speed: float = float("inf")  # v of SelfMotionSpeedLimit on every joint, rad/s
     anticipated_speed: float = 1.0  # its bound on anticipated, failed and degraded joints, rad/s
+    iteration_budget: int = 800  # proxsuite inner iterations shared by one tick's solves
 
     def __post_init__(self) -> None:
+        b = self.iteration_budget
+        if isinstance(b, bool) or not isinstance(b, int) or b < 1:
+            raise ShapeError(f"HqpSettings.iteration_budget must be an int ≥ 1, got {b!r}")
         for name in ("self_motion_speed", "anticipated_speed"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
@@ -165,6 +169,14 @@ def gfs_hqp(
                 s.brake_acceleration,
             )
         )
-    ctrl = HierarchicalQP(robot, levels, limits, gains=s.task, backend=backend, name="hqp_gfs")
+    ctrl = HierarchicalQP(
+        robot,
+        levels,
+        limits,
+        gains=s.task,
+        backend=backend,
+        name="hqp_gfs",
+        iteration_budget=s.iteration_budget,
+    )
     ctrl.anticipated = index.selection
     return ctrl

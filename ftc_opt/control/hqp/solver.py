@@ -185,6 +185,7 @@ class HierarchicalQP(Controller):
         self._lb_low = np.zeros(k)
         self._ub_low = np.zeros(k)
         self._eye = np.eye(k)
+        self._scratch = RobotState(robot)  # the state of warm_up's throwaway tick
         self.last_result: HqpResult | None = None
         self._rows: tuple[Array, Array, Array] | None = None  # this tick's torque rows
         self._new_backends()
@@ -214,11 +215,29 @@ class HierarchicalQP(Controller):
         self._tau_lim[:] = self._tau_lim_base
 
     def reset(self, q0: Array) -> None:
+        """Forget the episode before one starting at q0 (rad): tasks, warm starts, last result;
+        one throwaway tick at (q0, q̇ = 0) first (:meth:`warm_up`)."""
         super().reset(q0)
+        q = as_vector(q0, self.k, "q0")
+        self.warm_up(q)
         for lv in self.levels:
             for task in lv:
-                task.reset(np.asarray(q0, dtype=float))
+                task.reset(q)
         self._new_backends()
+        self.last_result = None
+
+    def warm_up(self, q0: Array) -> None:
+        """Solve one throwaway tick at (q0, q̇ = 0, ẍ* = 0) with every joint actuated, on a
+        scratch state, so that the first tick of an episode does not pay for first uses (the
+        compiled functions' first evaluation, the solvers' first construction, the first touch
+        of every buffer): 2-6 ms on the first tick of a campaign episode otherwise, against
+        0.2-0.5 ms later. :meth:`reset` calls it, then resets the tasks and the solvers, so
+        that nothing of it reaches the episode."""
+        for lv in self.levels:
+            for task in lv:
+                task.reset(q0)
+        self._scratch.update(q0, np.zeros(self.k))
+        self.solve(self._scratch, np.zeros(3), JointSelection.full(self.k))
 
     # ------------------------------------------------------------------ problem building
     def limit_box(self, ctx: TickContext) -> tuple[Array, Array]:
