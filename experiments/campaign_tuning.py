@@ -41,6 +41,32 @@ def choose(
     return min(full, key=key)
 
 
+def merge_candidate(
+    path: Path,
+    name: str,
+    entry: dict[str, Any],
+    header: Mapping[str, Any],
+    describe: Callable[[str], Any],
+) -> None:
+    """Add candidate ``name``'s ``entry`` to the robot file ``path`` (merged with the candidates
+    it already holds, so one process per robot may run at once), written atomically with
+    ``header``, each candidate's settings (``describe(name)``), the machine and provenance."""
+    old = json.loads(path.read_text()) if path.exists() else {}
+    data = old.get("candidates", {})
+    data[name] = entry
+    atomic.write_json(
+        path,
+        {
+            "preset": "tuning",
+            **header,
+            "settings": {c: describe(c) for c in data},
+            "candidates": data,
+            "machine": machine_description(),
+            **provenance(),
+        },
+    )
+
+
 def main(
     doc: str,
     candidates: Mapping[str, Any],
@@ -64,20 +90,7 @@ def main(
         for cand in args.candidate:
             entry = run(cand, robot, args.n)
             print(cand, robot, entry, flush=True)
-            old = json.loads(path.read_text()) if path.exists() else {}
-            data = old.get("candidates", {})
-            data[cand] = entry
-            atomic.write_json(
-                path,
-                {
-                    "preset": "tuning",
-                    "robot": robot,
-                    "settings": {c: describe(candidates[c]) for c in data},
-                    "candidates": data,
-                    "machine": machine_description(),
-                    **provenance(),
-                },
-            )
+            merge_candidate(path, cand, entry, {"robot": robot}, lambda c: describe(candidates[c]))
     write_choice(args.out, list(candidates))
 
 

@@ -31,6 +31,8 @@ import json
 from pathlib import Path
 from typing import Any
 
+from campaign_tuning import merge_candidate
+
 from ftc_opt import atomic
 from ftc_opt.app.campaign.detection import detection_summary
 from ftc_opt.app.campaign.episode import campaign_robot, run_campaign_episode
@@ -38,7 +40,6 @@ from ftc_opt.app.provenance import provenance
 from ftc_opt.campaign.distribution import PRESETS
 from ftc_opt.campaign.sampling import sample_scenario
 from ftc_opt.detection import TORQUE_SENSOR_ISOLATION, IsolationSettings
-from ftc_opt.machine import machine_description
 
 METHOD = "hqp_gfs"
 MODES = ("free", "locked")
@@ -133,22 +134,8 @@ def main() -> None:
             entry = run_candidate(cand, robot, args.n)
             brief = {k: v for k, v in entry.items() if k != "detection"}
             print(cand, robot, brief, flush=True)
-            old = json.loads(path.read_text()) if path.exists() else {}
-            data = old.get("candidates", {})
-            data[cand] = entry
-            atomic.write_json(
-                path,
-                {
-                    "preset": "tuning",
-                    "robot": robot,
-                    "method": METHOD,
-                    "detection": "observer_torque",
-                    "settings": {c: settings[c] for c in data},
-                    "candidates": data,
-                    "machine": machine_description(),
-                    **provenance(),
-                },
-            )
+            header = {"robot": robot, "method": METHOD, "detection": "observer_torque"}
+            merge_candidate(path, cand, entry, header, settings.__getitem__)
     files = {p.stem: json.loads(p.read_text()) for p in sorted(args.out.glob("*.json"))}
     files.pop("chosen", None)
     robots = sorted(files)
