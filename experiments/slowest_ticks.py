@@ -36,16 +36,15 @@ def replay(record: dict[str, Any]) -> dict[str, Any]:
     robot = campaign_robot(sc.robot)
     setup = ScenarioRun.of(robot, sc)
     ctrl = make_controller(robot, record["method"], list(sc.anticipated))
-    results: list[HqpResult | None] = []
-    if isinstance(ctrl, HierarchicalQP):
-        solve = ctrl.solve
+    results: list[HqpResult | None] = []  # one per control tick (reset's warm-up is not one)
+    compute = ctrl.compute
 
-        def logged(*args: Any) -> HqpResult:
-            res = solve(*args)
-            results.append(res)
-            return res
+    def logged(*args: Any) -> Any:
+        out = compute(*args)
+        results.append(ctrl.last_result if isinstance(ctrl, HierarchicalQP) else None)
+        return out
 
-        ctrl.solve = logged  # type: ignore[method-assign]
+    ctrl.compute = logged  # type: ignore[method-assign]
     res = setup.run(ctrl, None, setup.sensor)
     assert res.tick_cpu_us is not None
     slowest = []

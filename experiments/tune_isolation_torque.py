@@ -8,12 +8,13 @@ summarised as the campaign's detection summary is (:func:`detection_summary`).
 
 The rule: a candidate is admissible when it has no false alarm, no detection of a healthy joint
 during another's failure, at least as many free-swinging and locked failures isolated (right
-joint, right mode) as the current settings (``current``, first in the order) and at least as
-many survived episodes, over both robots. Among the admissible ones the smallest worst median
-isolation delay over (robot, free / locked) wins, ties broken by the smallest mean of those
-medians, then by the order (the current settings first, then the longer windows). The mean was
-added after the second pass: the worst median, the locked joints' 21 ms, which no unheld window
-changes, tied ``current`` with both unheld windows, and the order alone then kept ``current``.
+joint, right mode) as the settings without the unheld test (``no_unheld``, first in the order)
+and at least as many survived episodes, over both robots. Among the admissible ones the smallest
+worst median isolation delay over (robot, free / locked) wins, ties broken by the smallest mean
+of those medians, then by the order (``no_unheld`` first, then the longer windows). The mean was
+added after the second pass (``results/tuning/isolation_torque_second_pass``, where
+``no_unheld`` was named ``current``): the worst median, the locked joints' 21 ms, which no
+unheld window changes, tied it with both unheld windows, and the order alone then kept it.
 
     python experiments/tune_isolation_torque.py [--n 60] [--robot humanoid_arm panda]
         [--candidate NAME ...] [--out results/tuning/isolation_torque]
@@ -52,7 +53,7 @@ def _candidate(lock_ticks: int, unheld_ticks: int) -> IsolationSettings:
 
 
 CANDIDATES: dict[str, IsolationSettings] = {
-    "current": _candidate(10, 0),
+    "no_unheld": _candidate(10, 0),
     "unheld_5": _candidate(10, 5),
     "unheld_3": _candidate(10, 3),
     "lock_8_unheld_3": _candidate(8, 3),
@@ -86,7 +87,7 @@ def run_candidate(name: str, robot_name: str, n: int) -> dict[str, Any]:
 def choose(data: dict[str, dict[str, Any]], robots: list[str], order: list[str]) -> str | None:
     """The rule of the module docstring over the candidates run on every robot."""
     full = [c for c in order if all(r in data.get(c, {}) for r in robots)]
-    if "current" not in full:
+    if "no_unheld" not in full:
         return None
 
     def total(c: str, key: str) -> int:
@@ -98,8 +99,8 @@ def choose(data: dict[str, dict[str, Any]], robots: list[str], order: list[str])
         return (
             total(c, "false_alarms") == 0
             and total(c, "wrong_joint") == 0
-            and total(c, "isolated") >= total("current", "isolated")
-            and total(c, "survived") >= total("current", "survived")
+            and total(c, "isolated") >= total("no_unheld", "isolated")
+            and total(c, "survived") >= total("no_unheld", "survived")
         )
 
     def worst_delay(c: str) -> float:
@@ -148,7 +149,7 @@ def main() -> None:
         {
             "rule": (
                 "no false alarm and no wrong joint; free+locked isolated and survived at least "
-                "as the current settings, over every robot; then the smallest worst median "
+                "as no_unheld, over every robot; then the smallest worst median "
                 "isolation delay over (robot, free/locked); then the smallest mean of those "
                 "medians; then order"
             ),

@@ -476,6 +476,10 @@ def test_isolation_settings_are_validated() -> None:
         IsolationSettings(free_scale=0.9, healthy_scale=0.5)
     with pytest.raises(DetectionConfigError, match="confirm_ticks"):
         IsolationSettings(confirm_ticks=0)
+    with pytest.raises(DetectionConfigError, match="unheld_ticks"):
+        IsolationSettings(unheld_ticks=10)  # not below the lock window
+    with pytest.raises(DetectionConfigError, match="lock_ticks < history"):
+        IsolationSettings(history=10)
     with pytest.raises(DetectionConfigError, match="K_O dt"):
         MomentumObserver(robot(ROBOT), gain=1500.0, dt=0.002)
 

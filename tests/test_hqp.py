@@ -940,8 +940,12 @@ def test_reset_forgets_the_previous_episode_and_its_warm_up(shipped: str) -> Non
             out.append(hqp.solve(st, xdd, act).tau.tobytes())
         return out
 
-    fresh = episode(make_hqp(shipped, settings=HqpSettings(failed_joint_damping=5.0)))
-    used = make_hqp(shipped, settings=HqpSettings(failed_joint_damping=5.0))
+    settings = HqpSettings(failed_joint_damping=5.0)
+    fresh = episode(make_hqp(shipped, settings=settings))
+    used = make_hqp(shipped, settings=settings)
     episode(used)
     used.reset(r.random_configuration(np.random.default_rng(4)))
     assert episode(used) == fresh
+    cold = make_hqp(shipped, settings=settings)  # no warm-up at all
+    cold.warm_up = lambda q0: None  # type: ignore[method-assign]
+    assert episode(cold) == fresh

@@ -592,3 +592,15 @@ def test_halt_on_badly_shaped_command_and_progress_bar(capsys: pytest.CaptureFix
     res = run_episode(r, JointPD(r), regulate(r, r.home), None, 0.02, progress=True)
     assert res.completed and res.n_ticks == 10
     assert "panda/joint_pd" in capsys.readouterr().err
+
+
+def test_log_without_cpu_times_round_trips(tmp_path: Path) -> None:
+    """A log built without per-tick CPU times (older code, hand-made results) saves and loads,
+    with the column as NaN and no CPU maximum in its metrics."""
+    res = synthetic()
+    assert res.tick_cpu_us is None
+    back = EpisodeResult.load_log(res.save_log(tmp_path / "old"))
+    assert back.tick_cpu_us is not None and back.tick_cpu_us.shape == res.t.shape
+    assert np.isnan(back.tick_cpu_us).all()
+    assert back.metrics()["tick_us"]["cpu_max"] is None
+    np.testing.assert_array_equal(back.tick_us, res.tick_us)

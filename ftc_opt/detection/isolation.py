@@ -43,6 +43,15 @@ is asked of it) and then resolved:
   held torque, it is **locked** (a brake holding very little is told from noise only by the
   longer mean).
 
+Onset. The excursion is the run of ticks back from the detection with |e| above
+``onset_fraction`` θ (or as far back as the history goes). Every candidate onset k₀ from as many
+ticks again before the excursion to the middle of its first half is scored by the least-squares
+error of e = (s − 1) φ + friction with the regressors restarted at k₀, over the whole scanned
+window (e itself before k₀, where the regressors are zero); the best k₀ is kept: the fault began
+where the model fits. All candidates are fitted at once from the chain's impulse response (a few
+small matrix products, a bounded cost), and the kept fit's chains are set to the state they reach
+from k₀ (again from the impulse response), so that it continues tick by tick.
+
 Recovery. A joint announced free or locked is *probed*: the controller's command there (zero) is
 replaced by a square wave of amplitude ``probe_fraction`` τ_max,j and period ``probe_period``,
 which a failed actuator does not deliver, so it costs nothing while the joint is failed. Its
@@ -51,15 +60,18 @@ response, fitted as above with forgetting over ``recovery_time``, gives ŝ ≈ 0
 ŝ > ``recovery_scale``. A locked joint that moves again (released brake)
 is healthy again at once.
 
-With joint torque sensors, the isolator reads the mismatch m = τ̃ − τ between the measured torque
-and the command of the period that just ended instead of the residual: (s − 1) τ with no lag
-and no model error, for healthy, degraded and free joints alike (a locked joint's brake torque
-shows in it too); the same tests run on it with thresholds set by the sensor noise
-(:data:`TORQUE_SENSOR_ISOLATION`), and two use what only the sensor tells: a still joint is
-locked only if the sensor reads a held torque there (a free joint that its gearbox's friction
-or its posture keeps still reads none), and a joint announced healthy restarts its residual
-filter from the newest mismatch (the torque a brake held before its release is not left to
-decay through the filter and be detected again).
+Torque sensors. With joint torque sensors, the isolator reads the mismatch m = τ̃ − τ between the
+measured torque and the command of the period that just ended instead of the residual: (s − 1) τ
+with no lag and no model error, for healthy, degraded and free joints alike (a locked joint's
+brake torque shows in it too); the same tests run on it with thresholds set by the sensor noise
+(:data:`TORQUE_SENSOR_ISOLATION`), and two use what only the sensor tells. A still joint is
+locked only if the sensor reads a held torque there: the mean reading τ̃ = m + τ over the n
+ticks of the window above θ₀/√n, three standard errors of the mean of a noise of θ₀/3 per
+reading (θ₀ is set at about three times the sensor noise), so that a free joint that its
+gearbox's friction or its posture keeps still, which reads noise only, is not taken for locked,
+and a brake is, however little it holds, once that is above the noise of the mean. And a joint
+announced healthy restarts its residual filter from the newest mismatch (the torque a brake held
+before its release is not left to decay through the filter and be detected again).
 
 Optionally, no joint is detected for ``recovery_grace`` s after a recovery: the residual still
 carries the torque the failed actuator or the brake did not deliver, decaying through the
@@ -159,6 +171,15 @@ class IsolationSettings:
                 "confirm_ticks and lock_ticks must be ≥ 1 and history ≥ 2 ticks, got "
                 f"{self.confirm_ticks}, {self.lock_ticks}, {self.history}"
             )
+        if self.history <= self.lock_ticks or not (
+            self.unheld_ticks == 0
+            or (isinstance(self.unheld_ticks, int) and self.unheld_ticks < self.lock_ticks)
+        ):
+            raise DetectionConfigError(
+                f"need lock_ticks < history and unheld_ticks 0 or an int below lock_ticks, got "
+                f"lock_ticks={self.lock_ticks}, history={self.history}, "
+                f"unheld_ticks={self.unheld_ticks!r}"
+            )
         if not 0.0 < self.onset_fraction < 1.0:
             raise DetectionConfigError(
                 f"onset_fraction must be in (0, 1), got {self.onset_fraction}"
@@ -184,15 +205,9 @@ are the observer's."""
 
 
 class FaultIsolator:
-    """Per-joint detection and isolation (module docstring) at control period ``dt`` (s).
-
-    With ``torque_sensing`` the input ``r`` of :meth:`update` is the torque-sensor mismatch
-    m = τ̃ − τ (module docstring): it sees the unexplained torque with no lag, so the fit's chain
-    has no observer stage (gain 1 instead of K_O Δt), a joint's residual filter restarts from the
-    newest mismatch when it is announced healthy (what a released brake or a recovered actuator
-    left in it is no longer there), and a still joint is taken for locked only if its sensor
-    reads a held torque (|mean τ̃| over the lock window above θ₀): a free joint held still by
-    its gearbox's friction or balanced by the posture reads none."""
+    """Per-joint detection and isolation (module docstring) at control period ``dt`` (s); with
+    ``torque_sensing`` the input ``r`` of :meth:`update` is the torque-sensor mismatch
+    m = τ̃ − τ, and the fit's chain has no observer stage (gain 1 instead of K_O Δt)."""
 
     def __init__(
         self,
@@ -386,17 +401,8 @@ class FaultIsolator:
         return self._response
 
     def _detect(self, j: int) -> None:
-        """Fault at joint j: find the onset, fit ŝ from it, announce the joint free-swinging.
-
-        The excursion is the run of ticks back from now with |e| above ``onset_fraction`` θ
-        (``back`` ticks, or as far back as the history goes). Every candidate onset k₀ from
-        ``back`` ticks before the excursion to the middle of its first half is scored by the
-        least-squares error of e = (s − 1) φ + friction with the regressors restarted at k₀,
-        over the whole scanned window (e itself before k₀, where the regressors are zero); the
-        best k₀ is kept: the fault began where the model fits. All candidates are fitted at once
-        from the chain's impulse response (a few small matrix products, a bounded cost), and the
-        kept fit's chains are set to the state they reach from k₀ (again from the impulse
-        response), so that it continues tick by tick."""
+        """Fault at joint j: find the onset (module docstring, "Onset"), fit ŝ from it,
+        announce the joint pending (handed to the controllers as free-swinging)."""
         s = self.settings
         n_h = s.history
         depth = min(self._n, n_h)
@@ -417,31 +423,33 @@ class FaultIsolator:
         self._set(j, JointMode.PENDING)
 
     def _holds_torque(self, j: int, rows: list[int]) -> bool:
-        """Whether something holds joint j: always, without torque sensors (no evidence either
-        way); with them, whether the sensor's mean reading τ̃ = m + τ over the n ``rows`` exceeds
-        θ₀/√n, three standard errors of the mean of a noise of θ₀/3 per reading (θ₀ is set at
-        about three times the sensor noise): a free joint reads noise only, a brake reads the
-        torque it holds, however small, once it is above the noise of the mean."""
+        """Whether something holds joint j: always without torque sensors (no evidence either
+        way); with them, whether the mean reading τ̃ = m + τ over the n ``rows`` exceeds θ₀/√n
+        (module docstring, "Torque sensors")."""
         if not self.torque_sensing:
             return True
         held = self._r_hist[rows, j] + self._tau_hist[rows, j]
         return bool(abs(float(held.mean())) > float(self._theta0[j]) / math.sqrt(len(rows)))
 
-    def _unheld(self, j: int, since: int, rows: list[int]) -> bool:
-        """Whether a still joint, ``since`` ticks after its onset, can be resolved before the
-        lock window ends: only with torque sensors, after ``unheld_ticks`` ticks (0: never),
-        when its sensor reads no held torque (:meth:`_holds_torque` over ``rows``), so that
-        no brake holds it and it cannot be locked."""
-        n = self.settings.unheld_ticks
-        return self.torque_sensing and 0 < n <= since and not self._holds_torque(j, rows)
-
     def _min_excitation(self, j: int) -> float:
         return float(self._theta0[j] ** 2) * 4.0
 
+    def _resolve(self, j: int, fit: ScaleFit | None) -> None:
+        """Announce joint j by ŝ: free (also while unknown; not again), degraded or healthy."""
+        s = self.settings
+        sh = fit.scale(self._min_excitation(j)) if fit is not None else None
+        if sh is None or sh < s.free_scale:
+            if self.modes[j] is not JointMode.FREE:
+                self._set(j, JointMode.FREE, 0.0)
+        elif sh <= s.healthy_scale:
+            self._set(j, JointMode.DEGRADED, min(sh, 1.0))
+        else:
+            self.false_detections += 1
+            self._set(j, JointMode.HEALTHY)
+
     def _window(self, j: int) -> tuple[int, list[int], float, float]:
-        """Ticks since joint j's onset, the rows of the newest min(since, ``lock_ticks``) of
-        them, the drift of its position over them (mean of the newest three samples against
-        the oldest three) and its last encoder speed (rad/s)."""
+        """Ticks since joint j's onset, the rows of the newest min(since, ``lock_ticks``), the
+        drift over them (newest three samples against the oldest three) and the last speed."""
         s = self.settings
         n_h = s.history
         since = min(self._n - int(self._onset[j]) - 1, n_h - 1)
@@ -452,7 +460,7 @@ class FaultIsolator:
         return since, recent, drift, abs(float(qs[0] - qs[1])) / self.dt
 
     def _locks(self, j: int, since: int, recent: list[int], drift: float, speed: float) -> bool:
-        """Whether joint j, still over a whole lock window after its onset, is held."""
+        """Whether joint j has been still and held over a whole lock window after its onset."""
         s = self.settings
         return (
             since >= s.lock_ticks
@@ -473,27 +481,20 @@ class FaultIsolator:
             if self._n - int(self._onset[j]) - 1 < 2:  # ticks after the onset
                 return
             since, recent, drift, speed = self._window(j)
-            early = False
-            if drift <= s.move_span and speed <= s.move_speed:
-                if since < s.lock_ticks:
-                    if not self._unheld(j, since, recent):
-                        return
-                    early = True
-                elif self._locks(j, since, recent, drift, speed):
-                    self._set(j, JointMode.LOCKED)
-                    return
-            sh = fit.scale(self._min_excitation(j)) if fit is not None else None
-            if sh is None or sh < s.free_scale:
-                self._set(j, JointMode.FREE, 0.0)
-                if early:  # checked again once the lock window has passed
-                    self._provisional.add(j)
-            elif early:  # only a free joint is resolved before the lock window ends
+            if drift <= s.move_span and speed <= s.move_speed and since < s.lock_ticks:
+                # still, within the lock window: wait, unless the sensor reads no held torque
+                # for unheld_ticks ticks and ŝ says free (then free now, resolved again later)
+                n = s.unheld_ticks
+                if self.torque_sensing and 0 < n <= since and not self._holds_torque(j, recent):
+                    sh = fit.scale(self._min_excitation(j)) if fit is not None else None
+                    if sh is None or sh < s.free_scale:
+                        self._set(j, JointMode.FREE, 0.0)
+                        self._provisional.add(j)
                 return
-            elif sh <= s.healthy_scale:
-                self._set(j, JointMode.DEGRADED, min(sh, 1.0))
+            if self._locks(j, since, recent, drift, speed):
+                self._set(j, JointMode.LOCKED)
             else:
-                self.false_detections += 1
-                self._set(j, JointMode.HEALTHY)
+                self._resolve(j, fit)
             return
         if mode is JointMode.DEGRADED:
             sh = fit.scale(self._min_excitation(j)) if fit is not None else None
@@ -506,12 +507,15 @@ class FaultIsolator:
             elif abs(sh - self._announced_scale[j]) > s.scale_step:
                 self._set(j, JointMode.DEGRADED, sh)
             return
-        if j in self._provisional:
+        if j in self._provisional:  # free before the lock window ended: resolved as if pending
             since, recent, drift, speed = self._window(j)
             if since >= s.lock_ticks:
                 self._provisional.discard(j)
                 if self._locks(j, since, recent, drift, speed):
                     self._set(j, JointMode.LOCKED)
+                else:
+                    self._resolve(j, fit)
+                if self.modes[j] is not JointMode.FREE:
                     return
         if mode is JointMode.LOCKED and abs(qd) > s.unlock_speed:
             self._set(j, JointMode.HEALTHY)

@@ -176,7 +176,14 @@ class MpcController(Controller):
             base.self_motion_margin,
             actuated_only=not base.failed_joint_box,
         )
-        self.hqp = HierarchicalQP(robot, levels, [limit], gains=self.gains, name="mpc_gfs.hqp")
+        self.hqp = HierarchicalQP(
+            robot,
+            levels,
+            [limit],
+            gains=self.gains,
+            name="mpc_gfs.hqp",
+            iteration_budget=base.iteration_budget,
+        )
         self.trajectory: Trajectory | None = None
         self._tick = 0
         self._plan: _Plan | None = None

@@ -186,7 +186,13 @@ class EpisodeResult:
         if path.suffix != ".npz":
             path = path.with_name(path.name + ".npz")
         meta = jsonable({name: getattr(self, name) for name in META_FIELDS})
-        arrays = {c.name: getattr(self, c.name) for c in LOG_COLUMNS}
+        k = len(self.joint_names)
+        arrays = {
+            c.name: np.full(c.shape(self.n_ticks, k), c.fill, dtype=c.dtype)
+            if getattr(self, c.name) is None  # a column not recorded (tick_cpu_us)
+            else getattr(self, c.name)
+            for c in LOG_COLUMNS
+        }
         limits = {name: getattr(self, name) for name in LIMIT_ARRAYS}
         with atomic_open(path, "wb") as f:
             np.savez_compressed(f, **limits, meta=np.array(json.dumps(meta)), **arrays)
@@ -197,9 +203,11 @@ class EpisodeResult:
         """Read a log written by :meth:`save_log`."""
         with np.load(Path(path), allow_pickle=False) as z:
             meta = json.loads(str(z["meta"]))
-            n = len(z["t"])
-            arrays = {
-                c.name: z[c.name] if c.name in z.files else np.full(n, c.fill, dtype=c.dtype)
+            shape = len(z["t"]), len(meta["joint_names"])
+            arrays = {  # a column missing from an older log is filled
+                c.name: z[c.name]
+                if c.name in z.files
+                else np.full(c.shape(*shape), c.fill, dtype=c.dtype)
                 for c in LOG_COLUMNS
             }
             limits = {name: z[name] for name in LIMIT_ARRAYS}

@@ -74,6 +74,30 @@ def _finite(p: QpProblem) -> bool:
     return not _box_has_nan(p.lb, p.ub)
 
 
+def joint_command(
+    st: RobotState, z: Array | None, actuation: JointSelection, tau_lim: Array
+) -> tuple[Array, Array]:
+    """(q̈, τ) of a tick's solution z: Γ = A q̈ + h, 0 on the failed joints, within ±τ_lim and
+    divided by the actuated joints' torque scale (a degraded actuator delivers s of its command);
+    without a solution (``SAFE_TORQUE``) q̈ = 0 and Γ = h on the actuated joints."""
+    tau = np.zeros(st.k)
+    if z is None:
+        qdd = np.zeros(st.k)
+        U = list(actuation.actuated)
+        tau[U] = st.h[U]
+    else:
+        qdd = z.copy()
+        tau[:] = st.A @ qdd + st.h
+    if not math.isfinite(float(tau.sum())):  # only with a non-finite state (SAFE_TORQUE)
+        tau[~np.isfinite(tau)] = 0.0
+    tau[actuation.index.failed] = 0.0
+    np.clip(tau, -tau_lim, tau_lim, out=tau)
+    if actuation.scale:
+        U = list(actuation.actuated)
+        tau[U] /= actuation.torque_scale[U]
+    return qdd, tau
+
+
 class HqpStatus(enum.Enum):
     """Outcome of one HQP tick (see the module docstring)."""
 
@@ -228,11 +252,11 @@ class HierarchicalQP(Controller):
 
     def warm_up(self, q0: Array) -> None:
         """Solve one throwaway tick at (q0, q̇ = 0, ẍ* = 0) with every joint actuated, on a
-        scratch state, so that the first tick of an episode does not pay for first uses (the
-        compiled functions' first evaluation, the solvers' first construction, the first touch
-        of every buffer): 2-6 ms on the first tick of a campaign episode otherwise, against
-        0.2-0.5 ms later. :meth:`reset` calls it, then resets the tasks and the solvers, so
-        that nothing of it reaches the episode."""
+        scratch state, so that the first tick of an episode does not pay for the code's first
+        use (the compiled functions' first evaluation, the solver library's first solve): the
+        first tick of a campaign episode took 2-6 ms without it, against 0.2-0.5 ms later.
+        :meth:`reset` calls it, then resets the tasks and builds new solvers, so that nothing
+        of it reaches the episode."""
         for lv in self.levels:
             for task in lv:
                 task.reset(q0)
@@ -410,21 +434,7 @@ class HierarchicalQP(Controller):
             results.append(fb)
             if z is None:
                 status = HqpStatus.SAFE_TORQUE
-        tau = np.zeros(k)
-        if z is None:
-            qdd = np.zeros(k)
-            U = list(actuation.actuated)
-            tau[U] = st.h[U]
-        else:
-            qdd = z.copy()
-            tau[:] = st.A @ qdd + st.h
-        if not math.isfinite(float(tau.sum())):  # only with a non-finite state (SAFE_TORQUE)
-            tau[~np.isfinite(tau)] = 0.0
-        tau[actuation.index.failed] = 0.0
-        np.clip(tau, -self._tau_lim, self._tau_lim, out=tau)
-        if actuation.scale:  # a degraded actuator delivers s of its command: command Γ / s
-            U = list(actuation.actuated)
-            tau[U] /= actuation.torque_scale[U]
+        qdd, tau = joint_command(st, z, actuation, self._tau_lim)
         if status is HqpStatus.SOLVED and slack > 0.0:
             status = HqpStatus.SOLVED_WITH_LIMIT_SLACK
         res = HqpResult(
