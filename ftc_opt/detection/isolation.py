@@ -39,9 +39,9 @@ is asked of it) and then resolved:
 * with torque sensors and ``unheld_ticks`` > 0, a still joint whose sensor reads no held torque
   over the ticks since the onset is announced **free** already after ``unheld_ticks`` ticks if
   ŝ < ``free_scale`` (nothing holds it, so no brake does; any other ŝ waits for the lock
-  window), and checked once more when the lock window has passed: still and now reading a
-  held torque, it is **locked** (a brake holding very little is told from noise only by the
-  longer mean).
+  window), and resolved as a pending joint is once the lock window has passed: still and now
+  reading a held torque it is **locked** (a brake holding very little is told from noise only
+  by the longer mean), otherwise ŝ decides.
 
 Onset. The excursion is the run of ticks back from the detection with |e| above
 ``onset_fraction`` θ (or as far back as the history goes). Every candidate onset k₀ from as many
@@ -434,9 +434,22 @@ class FaultIsolator:
     def _min_excitation(self, j: int) -> float:
         return float(self._theta0[j] ** 2) * 4.0
 
-    def _resolve(self, j: int, fit: ScaleFit | None) -> None:
-        """Announce joint j by ŝ: free (also while unknown; not again), degraded or healthy."""
+    def _settle(
+        self,
+        j: int,
+        fit: ScaleFit | None,
+        since: int,
+        recent: list[int],
+        drift: float,
+        speed: float,
+    ) -> None:
+        """Announce joint j locked if it has been still and held over a whole lock window,
+        else by ŝ: free (also while unknown; not again), degraded or healthy."""
         s = self.settings
+        if since >= s.lock_ticks and drift <= s.move_span and speed <= s.move_speed:
+            if drift < s.lock_span and self._holds_torque(j, recent):
+                self._set(j, JointMode.LOCKED)
+                return
         sh = fit.scale(self._min_excitation(j)) if fit is not None else None
         if sh is None or sh < s.free_scale:
             if self.modes[j] is not JointMode.FREE:
@@ -459,17 +472,6 @@ class FaultIsolator:
         drift = abs(float(qs[:m].mean() - qs[-m:].mean()))
         return since, recent, drift, abs(float(qs[0] - qs[1])) / self.dt
 
-    def _locks(self, j: int, since: int, recent: list[int], drift: float, speed: float) -> bool:
-        """Whether joint j has been still and held over a whole lock window after its onset."""
-        s = self.settings
-        return (
-            since >= s.lock_ticks
-            and drift <= s.move_span
-            and speed <= s.move_speed
-            and drift < s.lock_span
-            and self._holds_torque(j, recent)
-        )
-
     def _follow(self, j: int, e: float, tau_prev: float, qd: float) -> None:
         s = self.settings
         mode = self.modes[j]
@@ -491,10 +493,7 @@ class FaultIsolator:
                         self._set(j, JointMode.FREE, 0.0)
                         self._provisional.add(j)
                 return
-            if self._locks(j, since, recent, drift, speed):
-                self._set(j, JointMode.LOCKED)
-            else:
-                self._resolve(j, fit)
+            self._settle(j, fit, since, recent, drift, speed)
             return
         if mode is JointMode.DEGRADED:
             sh = fit.scale(self._min_excitation(j)) if fit is not None else None
@@ -511,10 +510,7 @@ class FaultIsolator:
             since, recent, drift, speed = self._window(j)
             if since >= s.lock_ticks:
                 self._provisional.discard(j)
-                if self._locks(j, since, recent, drift, speed):
-                    self._set(j, JointMode.LOCKED)
-                else:
-                    self._resolve(j, fit)
+                self._settle(j, fit, since, recent, drift, speed)
                 if self.modes[j] is not JointMode.FREE:
                     return
         if mode is JointMode.LOCKED and abs(qd) > s.unlock_speed:

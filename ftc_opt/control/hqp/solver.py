@@ -80,10 +80,10 @@ def joint_command(
     """(q̈, τ) of a tick's solution z: Γ = A q̈ + h, 0 on the failed joints, within ±τ_lim and
     divided by the actuated joints' torque scale (a degraded actuator delivers s of its command);
     without a solution (``SAFE_TORQUE``) q̈ = 0 and Γ = h on the actuated joints."""
+    U = actuation.index.actuated
     tau = np.zeros(st.k)
     if z is None:
         qdd = np.zeros(st.k)
-        U = list(actuation.actuated)
         tau[U] = st.h[U]
     else:
         qdd = z.copy()
@@ -93,7 +93,6 @@ def joint_command(
     tau[actuation.index.failed] = 0.0
     np.clip(tau, -tau_lim, tau_lim, out=tau)
     if actuation.scale:
-        U = list(actuation.actuated)
         tau[U] /= actuation.torque_scale[U]
     return qdd, tau
 
