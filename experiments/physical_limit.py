@@ -47,7 +47,7 @@ from ftc_opt.app.experiments import SCENARIOS, failed_joint_friction, give_previ
 from ftc_opt.app.methods import make_controller, symbolic_dynamics
 from ftc_opt.app.provenance import provenance
 from ftc_opt.campaign.distribution import PRESETS, Scenario
-from ftc_opt.campaign.plant import JointSensor, build_plant
+from ftc_opt.campaign.plant import JointSensor, build_plant, plant_robot
 from ftc_opt.campaign.sampling import sample_scenario
 from ftc_opt.control.base import Controller
 from ftc_opt.feasibility import LimitResult, physical_limit
@@ -107,6 +107,7 @@ class Case:
     t_fail: float
     plant: mujoco.MjModel | None
     sensor_factory: Any  # () -> Sensor | None
+    plan_robot: RobotModel | None = None  # the problem's model when the plant is perturbed
 
 
 def _episode(case: Case, controller: Controller, duration: float) -> EpisodeResult:
@@ -142,6 +143,7 @@ def _plant_friction(case: Case) -> tuple[Array, Array]:
 def check_case(case: Case, horizon: float, dt: float, replay: float) -> dict[str, Any]:
     """Steps 1-3 of the module docstring for one case."""
     r = case.robot
+    pr = case.plan_robot or r  # the problem models the plant
     k = r.nq
     n = round(horizon / dt)
     damping, friction = _plant_friction(case)
@@ -170,14 +172,14 @@ def check_case(case: Case, horizon: float, dt: float, replay: float) -> dict[str
     # 2. the problem, from a held posture, then from the controller's log
     tries: list[dict[str, Any]] = []
     best: LimitResult | None = None
-    dyn = symbolic_dynamics(r)
+    dyn = symbolic_dynamics(pr)
     for guess_name in ("hold", START_METHOD):
         guess = None
         if guess_name == START_METHOD:
             idx = np.searchsorted(full.t, t_nodes - 1e-9).clip(0, full.t.size - 1)
             guess = (full.q[idx], full.qd[idx])
         res = physical_limit(
-            r,
+            pr,
             q_f,
             qd_f,
             x_ref,
@@ -208,6 +210,7 @@ def check_case(case: Case, horizon: float, dt: float, replay: float) -> dict[str
     out: dict[str, Any] = {
         "case": case.label,
         "robot": r.name,
+        "plan_model": "robot" if case.plan_robot is None else "plant",
         "t_fail": case.t_fail,
         "t_start": t0,
         "failing": [
@@ -299,10 +302,13 @@ def campaign_sample(
     episodes: Path,
     friction: bool = False,
     indices: list[int] | None = None,
+    lost_by: str | None = None,
 ) -> tuple[list[tuple[Case, Scenario]], dict[str, dict[str, bool]], str]:
     """The first ``per_robot`` scenarios (by index, among ``indices`` when given) of each robot
     whose first failure is free and whose plant has nominal inertias, with each method's
-    survival from ``episodes``."""
+    survival from ``episodes``; with ``lost_by``, the first ``per_robot`` that method lost,
+    whatever their failures and plants (a perturbed plant's problem models the plant's
+    inertias, :func:`~ftc_opt.campaign.plant.plant_robot`)."""
     recs = [json.loads(line) for line in episodes.read_text(encoding="utf-8").splitlines()]
     outcome: dict[str, dict[str, bool]] = {}
     meta: dict[str, dict[str, Any]] = {}
@@ -322,8 +328,11 @@ def campaign_sample(
             (m["index"], sid)
             for sid, m in meta.items()
             if m["robot"] == rname
-            and m["mode"] == "free"
-            and m["plant"] == "nominal inertia"
+            and (
+                (m["mode"] == "free" and m["plant"] == "nominal inertia")
+                if lost_by is None
+                else outcome[sid].get(lost_by) is False
+            )
             and (indices is None or int(m["index"]) in indices)
         )[:per_robot]
         for index, sid in chosen:
@@ -349,6 +358,9 @@ def campaign_sample(
                 t_fail=s.t_first_failure,
                 plant=plant,
                 sensor_factory=factory,
+                plan_robot=None
+                if meta[sid]["plant"] == "nominal inertia"
+                else plant_robot(r, plant),
             )
             out.append((case, s))
     return out, outcome, ",".join(commits)
@@ -453,6 +465,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--episodes-label", default=None, help="where --episodes came from (e.g. file at commit)"
     )
+    ap.add_argument(
+        "--lost-by",
+        default=None,
+        metavar="METHOD",
+        help="campaign: the scenarios METHOD lost (any failure, any plant) instead of the sample",
+    )
     ap.add_argument("--skip-campaign", action="store_true")
     ap.add_argument("--skip-experiments", action="store_true")
     ap.add_argument("--no-jit", action="store_true")
@@ -499,7 +517,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"wrote {path}")
     if not args.skip_campaign:
         sample, outcome, commits = campaign_sample(
-            args.robots, args.per_robot, Path(args.episodes), args.friction, args.indices
+            args.robots,
+            args.per_robot,
+            Path(args.episodes),
+            args.friction,
+            args.indices,
+            args.lost_by,
         )
         rows = []
         partial = out / f"campaign_standard{args.name or ''}.partial.json"
@@ -527,9 +550,14 @@ def main(argv: list[str] | None = None) -> int:
             "failed_joint_friction": args.friction,
             "campaign_episodes": args.episodes_label or args.episodes,
             "campaign_commits": commits,
-            "selection": "first --per-robot scenarios by index with a free-swinging first "
-            "failure and the nominal inertias"
+            "selection": (
+                "first --per-robot scenarios by index with a free-swinging first "
+                "failure and the nominal inertias"
+                if args.lost_by is None
+                else f"first --per-robot scenarios by index that {args.lost_by} lost"
+            )
             + ("" if args.indices is None else f", among indices {args.indices}"),
+            "lost_by": args.lost_by,
             "per_robot": args.per_robot,
             "survival": survival_table(rows),
             "cases": rows,

@@ -33,7 +33,7 @@ from ftc_opt.campaign.distribution import (
     ScenarioDistribution,
     load_distribution,
 )
-from ftc_opt.campaign.plant import JointSensor, build_plant
+from ftc_opt.campaign.plant import JointSensor, build_plant, plant_robot
 from ftc_opt.campaign.sampling import sample_scenario, sample_scenarios
 from ftc_opt.errors import UnknownNameError
 from ftc_opt.model.robot import load_robot
@@ -181,6 +181,44 @@ def test_plant_applies_the_model_error_and_leaves_the_robot_alone(arm) -> None:
         mujoco.mj_forward(mm, dd)
     assert abs(d1.qfrc_bias - d0.qfrc_bias).max() > 1e-3
     assert arm.mj_model.dof_frictionloss.max() == 0.0  # the robot's model is untouched
+
+
+@pytest.mark.parametrize("name", ["humanoid_arm", "panda"])
+def test_plant_robot_has_the_plant_dynamics(name: str) -> None:
+    """The Pinocchio model of plant_robot against MuJoCo's own mass matrix and bias forces of
+    the perturbed plant, on random states; the nominal model is measurably off."""
+    import pinocchio as pin
+
+    r = load_robot(name)
+    d = dataclasses.replace(PRESETS["standard"], plant_error=1.0)
+    m = build_plant(r, sample_scenario(d, r, 3).plant)
+    pr = plant_robot(r, m)
+    assert pr.mj_model is m and r.model.inertias[2] != pr.model.inertias[2]
+    np.testing.assert_array_equal(pr.damping, m.dof_damping[: r.nq])
+    md, rng = mujoco.MjData(m), np.random.default_rng(5)
+    M = np.zeros((m.nv, m.nv))
+    worst = {"plant": 0.0, "nominal": 0.0}
+    for _ in range(20):
+        q = rng.uniform(np.maximum(r.q_min, -3.0), np.minimum(r.q_max, 3.0))
+        qd = rng.normal(0.0, 1.0, r.nq)
+        md.qpos[:], md.qvel[:] = q, qd
+        mujoco.mj_forward(m, md)
+        mujoco.mj_fullM(m, md, M)
+        for key, model in (("plant", pr.model), ("nominal", r.model)):
+            pd = model.createData()
+            Mp = pin.crba(model, pd, q)
+            Mp = np.triu(Mp) + np.triu(Mp, 1).T
+            nle = pin.nonLinearEffects(model, pd, q, qd)
+            err = max(np.abs(M - Mp).max(), np.abs(md.qfrc_bias - nle).max())
+            worst[key] = max(worst[key], err / max(np.abs(M).max(), np.abs(nle).max()))
+    assert worst["plant"] < 1e-9
+    assert worst["nominal"] > 1e-3
+
+
+def test_plant_robot_rejects_a_plant_of_another_arm() -> None:
+    r, other = load_robot("humanoid_arm"), load_robot("panda")
+    with pytest.raises(CampaignError, match=r"'shoulder_pitch' of humanoid_arm .*panda_joint1"):
+        plant_robot(r, other.mj_model)
 
 
 def test_sensor_noise_and_quantisation_are_reproducible() -> None:

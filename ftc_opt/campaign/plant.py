@@ -8,6 +8,11 @@ c ← c + δc (body frame); per joint, viscous damping d ← d + Δd (N m s/rad)
 :class:`JointSensor` reports q̃ = Q_q(q + n_q), q̇̃ = Q_q̇(q̇ + n_q̇), with Gaussian noise n of
 standard deviation σ and rounding Q_δ(x) = δ round(x / δ) to the quantum δ (no rounding when
 δ = 0), from a generator seeded by the scenario, so the noise sequence is reproducible.
+
+:func:`plant_robot` is the other way round: a new :class:`~ftc_opt.model.robot.RobotModel` whose
+Pinocchio model has the plant's inertias and joint damping, for analyses that must model the
+plant itself (the physical limit of a failure, ``experiments/physical_limit.py``), never for the
+controllers.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..detection.sensing import noisy_quantised
+from ..model.mujoco_build import subtree_static_inertia
 from ..model.robot import RobotModel
 from .distribution import CampaignError, PlantSpec, SensorSpec
 
@@ -43,6 +49,54 @@ def build_plant(robot: RobotModel, spec: PlantSpec) -> mujoco.MjModel:
             raise CampaignError(f"frictionloss needs {k} values, got {len(spec.frictionloss)}")
         m.dof_frictionloss[:k] = np.asarray(spec.frictionloss)
     return m
+
+
+_SAME_BODY = int(mujoco.mjtSameFrame.mjSAMEFRAME_BODY)
+_SAME_BODY_ROTATION = int(mujoco.mjtSameFrame.mjSAMEFRAME_BODYROT)
+
+
+def plant_robot(robot: RobotModel, plant: mujoco.MjModel) -> RobotModel:
+    """``robot`` with the inertias and joint damping of ``plant`` (a :func:`build_plant` model):
+    each joint's spatial inertia is that of its MuJoCo body and every body welded to it, as the
+    plant holds them, so the rigid-body dynamics of the result are the plant's (the same mass
+    matrix and bias forces). Limits, armature, start posture and the MuJoCo model's structure
+    are the robot's; the result's ``mj_model`` is ``plant``.
+
+    The inertias are those MuJoCo simulates: a body that MuJoCo compiled with its inertial frame
+    on its body frame (``body_sameframe``: the Panda's fingers) keeps it there, whatever its
+    ``body_ipos`` says afterwards, so a centre-of-mass offset :func:`build_plant` gave it has no
+    effect, in the plant or here.
+
+    Raises:
+        CampaignError: ``plant`` lacks one of the arm's joints or has other degrees of freedom.
+    """
+    if plant.nv != robot.mj_model.nv:
+        raise CampaignError(
+            f"plant has {plant.nv} degrees of freedom, {robot.name}'s MuJoCo model "
+            f"{robot.mj_model.nv}"
+        )
+    model = robot.model.copy()
+    arm = set(robot.joint_names)
+    simulated = copy.copy(plant)
+    for b, same in enumerate(simulated.body_sameframe):
+        if same in (_SAME_BODY, _SAME_BODY_ROTATION):
+            simulated.body_iquat[b] = (1.0, 0.0, 0.0, 0.0)
+        if same == _SAME_BODY:
+            simulated.body_ipos[b] = 0.0
+    for i, name in enumerate(robot.joint_names):
+        jid = mujoco.mj_name2id(plant, mujoco.mjtObj.mjOBJ_JOINT, name)
+        if jid < 0:
+            names = [
+                mujoco.mj_id2name(plant, mujoco.mjtObj.mjOBJ_JOINT, j) for j in range(plant.njnt)
+            ]
+            raise CampaignError(
+                f"joint {name!r} of {robot.name} is not in the plant, whose joints are {names}"
+            )
+        model.inertias[i + 1] = subtree_static_inertia(simulated, int(plant.jnt_bodyid[jid]), arm)
+        model.damping[i] = plant.dof_damping[plant.jnt_dofadr[jid]]
+    out = RobotModel(robot.name, model, plant, robot.end_effector, robot.source)
+    out.home = robot.home.copy()
+    return out
 
 
 class JointSensor:
