@@ -469,3 +469,25 @@ def test_observer_campaign_records_decisions_and_is_summarised(tmp_path: Path) -
     assert write_detection_summary(oracle, tmp_path) is None
     with pytest.raises(CampaignError, match="detection='observer'"):
         run_campaign(TINY, observer, **quiet)  # type: ignore[arg-type]
+
+
+def test_lost_torque_of_a_locked_joint_is_its_brake_torque() -> None:
+    """A locked joint's command is applied (only the brake's reaction is unmodelled): its
+    observable torque is |λ|, not the command; a free joint's is its command."""
+    from types import SimpleNamespace
+
+    r = load_robot("panda")
+    t = np.arange(10) * 0.002
+    tau = np.full((10, r.nq), 5.0)
+    brake = np.zeros((10, r.nq))
+    brake[6:, 1] = [0.5, 3.0, -4.0, 0.1]  # joint 2 locked from t = 0.004 s
+    res = SimpleNamespace(t=t, tau_cmd=tau, brake_torque=brake)
+    theta0 = np.full(r.nq, 1.0)  # observable from 2 N m
+    ctrl = SimpleNamespace(isolator=SimpleNamespace(threshold_floor_per_joint=theta0))
+    failures = [
+        SimpleNamespace(joint="panda_joint2", mode="locked", t_fail=0.004, t_recover=None),
+        SimpleNamespace(joint="panda_joint4", mode="free", t_fail=0.01, t_recover=0.016),
+    ]
+    lost = episode_mod._lost_torque(res, SimpleNamespace(failures=failures), r, ctrl)
+    assert lost[0] == {"max": 4.0, "t_observable": pytest.approx(0.014), "source": "brake"}
+    assert lost[1] == {"max": 5.0, "t_observable": pytest.approx(0.010), "source": "command"}

@@ -301,6 +301,15 @@ def test_equality_lock_agrees_with_exact_lock(tmp_path: Path) -> None:
     assert np.abs(eq.qd[held[10:], 1]).max() < 2e-3  # ...and settles within ~20 ms
     assert np.abs(ex.q - eq.q).max() < 1e-3  # both brakes give the same motion
     assert np.abs(ex.q - ex.q[0]).max() > 1e-2  # and there was motion to brake against
+    # the logged brake torque: MuJoCo's equality constraint force, once settled, is the exact
+    # brake's λ; nothing on the other joints or while released
+    lam, lam_eq = ex.brake_torque[held[10:], 1], eq.brake_torque[held[10:], 1]
+    assert np.abs(lam).min() > 3.0  # a real load
+    np.testing.assert_allclose(lam_eq, lam, atol=0.01 * np.abs(lam).max())
+    for res in (ex, eq):
+        assert res.brake_torque is not None
+        assert np.all(res.brake_torque[:, [0, 2]] == 0.0)
+        assert np.all(res.brake_torque[~res.locked[:, 1], 1] == 0.0)
 
 
 # ---------------------------------------------------------------------- halting rule
@@ -536,7 +545,9 @@ def test_log_round_trip(tmp_path: Path) -> None:
     back = EpisodeResult.load_log(tmp_path / "ep.npz")
     for name in ("t", "q", "qd", "tau_cmd", "tau_applied", "x", "x_d", "xdd_star", "gfs"):
         np.testing.assert_array_equal(getattr(back, name), getattr(res, name))
-    for name in ("failed", "locked", "tick_us", "tick_cpu_us", "q_min", "q_max", "tau_max"):
+    for name in ("failed", "locked", "tick_us", "tick_cpu_us", "brake_torque"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(res, name))
+    for name in ("q_min", "q_max", "tau_max"):
         np.testing.assert_array_equal(getattr(back, name), getattr(res, name))
     # the thread's CPU time is measured inside the wall-time interval of the same tick
     assert res.tick_cpu_us is not None and (res.tick_cpu_us <= res.tick_us).all()
@@ -602,5 +613,7 @@ def test_log_without_cpu_times_round_trips(tmp_path: Path) -> None:
     back = EpisodeResult.load_log(res.save_log(tmp_path / "old"))
     assert back.tick_cpu_us is not None and back.tick_cpu_us.shape == res.t.shape
     assert np.isnan(back.tick_cpu_us).all()
+    assert back.brake_torque is not None and back.brake_torque.shape == res.q.shape
+    assert np.isnan(back.brake_torque).all()  # not recorded, not "no brake torque"
     assert back.metrics()["tick_us"]["cpu_max"] is None
     np.testing.assert_array_equal(back.tick_us, res.tick_us)

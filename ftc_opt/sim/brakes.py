@@ -15,7 +15,8 @@ needs the MjModel to carry one inactive one-joint equality per arm joint, which
 (``solref``).
 
 Both have the same interface: ``set_locked(joints)`` when the locked set changes (after
-``mj_step1``), ``before_step2()`` before every ``mj_step2``.
+``mj_step1``), ``before_step2()`` before every ``mj_step2``, and ``torque(out)`` after it: the
+torque (N m) each locked joint's brake applied in that step, 0 on the other joints.
 """
 
 from __future__ import annotations
@@ -65,6 +66,10 @@ class _ExactBrake:
         self._G = np.zeros((0, 0))
         self._r = np.zeros(0)
         self._lam = np.zeros(0)
+
+    def torque(self, out: NDArray[np.float64]) -> None:
+        """The brakes' torque of the last step: λ on the locked joints, 0 elsewhere."""
+        out[:] = self.d.qfrc_applied[: out.shape[0]]
 
     def set_locked(self, locked: tuple[int, ...]) -> None:
         self.locked = locked
@@ -147,6 +152,13 @@ class _EqualityBrake:
 
     def before_step2(self) -> None:
         return
+
+    def torque(self, out: NDArray[np.float64]) -> None:
+        """The constraint torque of the last step on the locked joints (the equality's, with
+        any joint-limit force there), 0 elsewhere."""
+        out[:] = 0.0
+        for j in self.locked:
+            out[j] = self.d.qfrc_constraint[j]
 
 
 Brake = _ExactBrake | _EqualityBrake

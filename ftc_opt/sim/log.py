@@ -58,6 +58,7 @@ LOG_COLUMNS: tuple[LogColumn, ...] = (
     LogColumn("locked", "k", bool),
     LogColumn("tick_us", 1, float),  # µs, wall time of controller.compute
     LogColumn("tick_cpu_us", 1, float, math.nan),  # µs, the thread's CPU time in it
+    LogColumn("brake_torque", "k", float, math.nan),  # N m, the brakes' on the locked joints
 )
 """The per-tick arrays of a log, in file order."""
 
@@ -105,8 +106,11 @@ class EpisodeResult:
     ``locked`` (bool, n x k) the controller's view of the schedule at the tick; ``tick_us`` (µs)
     the wall time of ``controller.compute`` and ``tick_cpu_us`` (µs) the CPU time the calling
     thread spent in it (the wall time less what the operating system gave other processes; NaN
-    in logs written before it was recorded). A tick whose command was not applied (halt before
-    or during the call) is not logged.
+    in logs written before it was recorded); ``brake_torque`` (N m, n x k) the torque the brake
+    of each locked joint (``mode="locked"``) applied during the tick's first physics step, 0 on
+    the other joints (NaN in logs written before it was recorded): what a locked joint's
+    momentum observer sees. A tick whose command was not applied (halt before or during the
+    call) is not logged.
     """
 
     t: NDArray[np.float64]
@@ -136,6 +140,7 @@ class EpisodeResult:
     wall_time_s: float = math.nan
     gfs_time_s: float = 0.0
     tick_cpu_us: NDArray[np.float64] | None = None
+    brake_torque: NDArray[np.float64] | None = None
 
     # ------------------------------------------------------------------ derived
     @property
@@ -189,7 +194,7 @@ class EpisodeResult:
         k = len(self.joint_names)
         arrays = {
             c.name: np.full(c.shape(self.n_ticks, k), c.fill, dtype=c.dtype)
-            if getattr(self, c.name) is None  # a column not recorded (tick_cpu_us)
+            if getattr(self, c.name) is None  # a column not recorded (tick_cpu_us, brake_torque)
             else getattr(self, c.name)
             for c in LOG_COLUMNS
         }

@@ -10,12 +10,14 @@ is the halt when there is one), from the isolator's decisions on joint j in that
   joint is then announced free or locked, 1 if healthy), and whether it is within 0.1.
 
 Observable failures. A free or degraded actuator that was never asked for much torque while it
-was failed leaves no trace in any residual (nor much in the motion): a failure counts as
-*observable* when the torque it took away, (1 − s) |τ_cmd,j|, reached twice the isolator's
-absolute threshold θ₀ of that joint within its window (recorded by the episode as
-``lost_torque``: its maximum and the first time it reached 2 θ₀); figures are also given over
-observable failures alone, with the isolation delay counted from that time as well as from the
-failure. Locked failures are always counted (the brake's torque is not recorded).
+was failed leaves no trace in any residual (nor much in the motion), nor does a brake that never
+had to hold much: a failure counts as *observable* when the torque the observer can see at the
+joint reached twice the isolator's absolute threshold θ₀ of that joint within its window: the
+torque the actuator took away, (1 − s) |τ_cmd,j|, for a free or degraded joint, the brake's
+torque |λ_j| for a locked one (recorded by the episode as ``lost_torque``: its maximum and the
+first time it reached 2 θ₀); figures are also given over observable failures alone, with the
+isolation delay counted from that time as well as from the failure. Locked failures of episodes
+that did not record the brake's torque (``source`` not ``"brake"``) are always counted.
 
 False alarms: ``pending`` decisions made while no failure is active anywhere in the arm
 (failure-free time: before the first failure, and after every failure has recovered), over
@@ -84,7 +86,7 @@ def failure_events(rec: dict[str, Any]) -> list[dict[str, Any]]:
             "lost_torque": None if lost_tau is None else lost_tau["max"],
         }
         t_obs: float | None = None if lost_tau is None else lost_tau["t_observable"]
-        if f["mode"] == "locked" or lost_tau is None:
+        if lost_tau is None or (f["mode"] == "locked" and lost_tau.get("source") != "brake"):
             ev["observable"], t_obs = True, t0
         else:
             ev["observable"] = t_obs is not None and t_obs < t1

@@ -164,22 +164,30 @@ def observer_sensor(scenario: Scenario, torque: bool = False) -> EncoderSensor:
 def _lost_torque(
     res: EpisodeResult, scenario: Scenario, robot: RobotModel, controller: ObservedController
 ) -> list[dict[str, float | None]]:
-    """Per failure, the torque it took away at the failed joint while failed, (1 − s) |τ_cmd|
-    (N m): its largest value (``max``) and the first time (s) it reached twice the isolator's
-    absolute threshold θ₀ of that joint (``t_observable``; None if never): what makes a failure
-    observable at all."""
+    """Per failure, the torque the momentum observer can see at the failed joint while failed
+    (N m): the command it took away, (1 − s) |τ_cmd|, for a free-swinging (s = 0) or degraded
+    actuator, and the brake's torque |λ| for a locked joint (the command is applied there; only
+    the brake's reaction is unmodelled). Its largest value (``max``) and the first time (s) it
+    reached twice the isolator's absolute threshold θ₀ of that joint (``t_observable``; None if
+    never): what makes a failure observable at all; ``source`` says which (``"brake"`` or
+    ``"command"``)."""
     theta0 = controller.isolator.threshold_floor_per_joint
     out: list[dict[str, float | None]] = []
     for f in scenario.failures:
         j = robot.joint_index(f.joint)
         end = math.inf if f.t_recover is None else f.t_recover
         sel = (res.t >= f.t_fail) & (res.t < end)
-        lost = (1.0 - (f.scale if f.mode == "degraded" else 0.0)) * np.abs(res.tau_cmd[sel, j])
+        brake = f.mode == "locked" and res.brake_torque is not None
+        if brake:
+            lost = np.abs(res.brake_torque[sel, j])
+        else:
+            lost = (1.0 - (f.scale if f.mode == "degraded" else 0.0)) * np.abs(res.tau_cmd[sel, j])
         hit = np.flatnonzero(lost >= 2.0 * theta0[j])
         out.append(
             {
                 "max": float(lost.max()) if lost.size else 0.0,
                 "t_observable": float(res.t[sel][hit[0]]) if hit.size else None,
+                "source": "brake" if brake else "command",
             }
         )
     return out
