@@ -163,7 +163,7 @@ def observer_sensor(scenario: Scenario, torque: bool = False) -> EncoderSensor:
 
 def _lost_torque(
     res: EpisodeResult, scenario: Scenario, robot: RobotModel, controller: ObservedController
-) -> list[dict[str, float | None]]:
+) -> list[dict[str, float | str | None]]:
     """Per failure, the torque the momentum observer can see at the failed joint while failed
     (N m): the command it took away, (1 − s) |τ_cmd|, for a free-swinging (s = 0) or degraded
     actuator, and the brake's torque |λ| for a locked joint (the command is applied there; only
@@ -172,14 +172,14 @@ def _lost_torque(
     never): what makes a failure observable at all; ``source`` says which (``"brake"`` or
     ``"command"``)."""
     theta0 = controller.isolator.threshold_floor_per_joint
-    out: list[dict[str, float | None]] = []
+    out: list[dict[str, float | str | None]] = []
     for f in scenario.failures:
         j = robot.joint_index(f.joint)
         end = math.inf if f.t_recover is None else f.t_recover
         sel = (res.t >= f.t_fail) & (res.t < end)
-        brake = f.mode == "locked" and res.brake_torque is not None
-        if brake:
-            lost = np.abs(res.brake_torque[sel, j])
+        brake = res.brake_torque if f.mode == "locked" else None
+        if brake is not None:
+            lost = np.abs(brake[sel, j])
         else:
             lost = (1.0 - (f.scale if f.mode == "degraded" else 0.0)) * np.abs(res.tau_cmd[sel, j])
         hit = np.flatnonzero(lost >= 2.0 * theta0[j])
@@ -187,7 +187,7 @@ def _lost_torque(
             {
                 "max": float(lost.max()) if lost.size else 0.0,
                 "t_observable": float(res.t[sel][hit[0]]) if hit.size else None,
-                "source": "brake" if brake else "command",
+                "source": "command" if brake is None else "brake",
             }
         )
     return out
