@@ -3,7 +3,9 @@
 For every failure of the paper's experiments (``fast_motion`` and ``comparison``, q2 free-swinging)
 and for a sample of the ``standard`` campaign's scenarios whose first failure is free-swinging
 and whose plant has the nominal inertias (so that the problem's model is the plant; the plant's
-joint damping and Coulomb friction are in it), this script
+joint damping and Coulomb friction are in it), or, with ``--lost-by METHOD``, for every scenario
+that METHOD lost, whatever its failures and plant (a perturbed plant's problem is built on
+:func:`ftc_opt.campaign.plant.plant_robot`, the robot with the plant's inertias), this script
 
 1. runs ``hqp_gfs`` on the scenario up to the failure instant t_f (same plant, sensor and
    reference as the campaign episode) and takes the true state (q, q̇) there;
@@ -22,6 +24,8 @@ joint damping and Coulomb friction are in it), this script
     python experiments/physical_limit.py [--out results/limits] [--per-robot 9] [--horizon 3]
         [--robots humanoid_arm panda] [--indices I ...] [--skip-campaign] [--skip-experiments]
         [--backdrive LEVEL]  # the experiments with the failed joint back-driven
+    python experiments/physical_limit.py --skip-experiments --friction --lost-by hqp_gfs \
+        --per-robot 100 --name _lost_hqp_gfs  # every scenario hqp_gfs lost
 
 Writes ``experiments.json`` (or ``experiments_backdrive_<LEVEL>.json``) and
 ``campaign_standard.json``, each naming the commit and dirty flag of the code.

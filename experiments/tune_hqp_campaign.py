@@ -64,6 +64,12 @@ CANDIDATES: dict[str, HqpSettings] = {
     "anticipated_1_self_2_alpha_0.5": HqpSettings(
         anticipated_speed=1.0, self_motion_speed=2.0, gfs_reduction=0.5
     ),
+    # FailedJointSpeedLimit: a speed barrier on the free and degraded joints above the hand
+    # (v, rad/s, under the halting rule's 3 rad/s; γ, 1/s), with the defaults chosen before
+    "barrier_2.8_rate_10": HqpSettings(speed_barrier=2.8, speed_barrier_rate=10.0),
+    "barrier_2.8_rate_30": HqpSettings(speed_barrier=2.8, speed_barrier_rate=30.0),
+    "barrier_2.5_rate_10": HqpSettings(speed_barrier=2.5, speed_barrier_rate=10.0),
+    "barrier_2.5_rate_30": HqpSettings(speed_barrier=2.5, speed_barrier_rate=30.0),
 }
 
 

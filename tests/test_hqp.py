@@ -22,6 +22,7 @@ import pytest
 from conftest import SHIPPED, dynamics, gfs, random_states, robot
 
 from ftc_opt.control.hqp import (
+    FailedJointSpeedLimit,
     HandTask,
     HierarchicalQP,
     HqpSettings,
@@ -715,6 +716,69 @@ def test_self_motion_speed_box_keeps_the_next_speed_within_its_bound() -> None:
         SelfMotionSpeedLimit(r, 1.0, anticipated=(9,))
     with pytest.raises(ShapeError, match="anticipated_speed"):
         HqpSettings(anticipated_speed=-1.0)
+
+
+def test_failed_joint_speed_barrier_follows_its_closed_form() -> None:
+    """Under q̈ = ub(q̇) the speed obeys q̇' = γ (v − q̇): q̇(t) = v − (v − q̇₀) e^{−γt}, approached
+    from below without crossing v, and decayed from above; boxes on free and degraded joints
+    only, at every level (the first too)."""
+    r = robot("panda")
+    v, gamma = 2.5, 10.0
+    lim = FailedJointSpeedLimit(r, v, gamma)
+    scale = tuple(0.4 if i == 5 else 1.0 for i in range(K))
+    act = JointSelection(K, (0, 1), locked=(1,), scale=scale)
+    qd = np.zeros(K)
+    c = TickContext(_Qd(qd), np.zeros(3), act, 0.0)  # type: ignore[arg-type]
+    lb, ub = lim.bounds(c)
+    boxed = np.isfinite(lb) & np.isfinite(ub)
+    assert boxed.tolist() == [True, False, False, False, False, True, False]  # free, degraded
+    assert lim.lower_level_bounds(c) is None  # the same box below the first level
+    healthy = TickContext(_Qd(qd), np.zeros(3), JointSelection.full(K), 0.0)  # type: ignore[arg-type]
+    assert not np.isfinite(lim.bounds(healthy)[1]).any()
+    h = 1e-4  # integrate q̇' = ub(q̇) (and lb for a negative swing) finely
+    for q0_dot, side in ((0.3, 1), (-0.3, -1), (4.0, 1), (-4.0, -1)):
+        qd[:] = q0_dot
+        path = []
+        for _ in range(3000):  # 0.3 s
+            lo, hi = lim.bounds(c)
+            qd[0] += h * (hi[0] if side > 0 else lo[0])
+            path.append(qd[0])
+        t = h * np.arange(1, 3001)
+        exact = side * v - (side * v - q0_dot) * np.exp(-gamma * t)
+        np.testing.assert_allclose(path, exact, atol=1e-3 * v)
+        if abs(q0_dot) < v:
+            assert max(abs(p) for p in path) < v
+    for bad in (0.0, -1.0, float("inf"), float("nan")):
+        with pytest.raises(ShapeError, match="failed-joint speed"):
+            FailedJointSpeedLimit(r, bad, gamma)
+    with pytest.raises(ShapeError, match="speed_barrier_rate"):
+        HqpSettings(speed_barrier_rate=0.0)
+
+
+def test_failed_joint_speed_barrier_outranks_the_hand(shipped: str) -> None:
+    """A free joint just below the barrier: the first level's q̈ there respects it (or reports
+    the slack it needed), also in states where the hand level alone would cross it, and the
+    hand is never served better than without the barrier."""
+    r = robot(shipped)
+    st = RobotState(r)
+    lim = FailedJointSpeedLimit(r, 1.0, 10.0)
+    hqp = HierarchicalQP(r, [[HandTask()]], [lim])
+    alone = HierarchicalQP(r, [[HandTask()]], [])
+    act = JointSelection(K, (1,))
+    moved = 0
+    for q, _, xdd in random_states(shipped, 6, seed=23):
+        qd = np.zeros(K)
+        qd[1] = 0.99  # 0.01 rad/s below the barrier: q̈₁ ≤ 0.1 rad/s²
+        st.update(q, qd)
+        res, top = hqp.solve(st, xdd, act), alone.solve(st, xdd, act)
+        assert res.found and top.found
+        lb, ub = lim.bounds(ctx(st, xdd, act))
+        assert res.qdd[1] <= ub[1] + 1e-6 + res.limit_slack
+        assert res.qdd[1] >= lb[1] - 1e-6 - res.limit_slack
+        # the hand is never served better than by the hand level alone
+        assert res.levels[0].residual >= top.levels[0].residual - 1e-6
+        moved += top.qdd[1] > ub[1] + 1e-3  # the free joint would have crossed the barrier
+    assert moved > 0
 
 
 def test_the_speed_limit_binds_the_self_motion_and_not_the_task(shipped: str) -> None:

@@ -19,7 +19,13 @@ from ...errors import ShapeError
 from ...indices import GfsIndex
 from ...model.robot import RobotModel
 from ..base import TaskGains
-from .limits import JointLimit, Limit, SelfMotionSpeedLimit, joint_limit_acceleration_bounds
+from .limits import (
+    FailedJointSpeedLimit,
+    JointLimit,
+    Limit,
+    SelfMotionSpeedLimit,
+    joint_limit_acceleration_bounds,
+)
 from .solver import HierarchicalQP, HqpResult, HqpStatus, LevelResult
 from .tasks import (
     FailedJointTask,
@@ -34,6 +40,7 @@ from .tasks import (
 )
 
 __all__ = [
+    "FailedJointSpeedLimit",
     "FailedJointTask",
     "GfsTask",
     "HandTask",
@@ -92,15 +99,20 @@ class HqpSettings:
     self_motion_speed: float = float("inf")  # v of SelfMotionSpeedLimit on every joint, rad/s
     anticipated_speed: float = 1.0  # its bound on anticipated, failed and degraded joints, rad/s
     iteration_budget: int = 800  # proxsuite inner iterations shared by one tick's solves
+    speed_barrier: float = float("inf")  # v of FailedJointSpeedLimit, rad/s; inf: none
+    speed_barrier_rate: float = 10.0  # its γ, 1/s
 
     def __post_init__(self) -> None:
         b = self.iteration_budget
         if isinstance(b, bool) or not isinstance(b, int) or b < 1:
             raise ShapeError(f"HqpSettings.iteration_budget must be an int ≥ 1, got {b!r}")
-        for name in ("self_motion_speed", "anticipated_speed"):
+        for name in ("self_motion_speed", "anticipated_speed", "speed_barrier"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
                 raise ShapeError(f"HqpSettings.{name} must be > 0 rad/s (inf: no bound), got {v!r}")
+        r = self.speed_barrier_rate
+        if isinstance(r, bool) or not isinstance(r, (int, float)) or not 0 < r < float("inf"):
+            raise ShapeError(f"HqpSettings.speed_barrier_rate must be finite, > 0 (1/s), got {r!r}")
 
 
 def gfs_hqp(
@@ -169,6 +181,8 @@ def gfs_hqp(
                 s.brake_acceleration,
             )
         )
+    if np.isfinite(s.speed_barrier):
+        limits.append(FailedJointSpeedLimit(robot, s.speed_barrier, s.speed_barrier_rate))
     ctrl = HierarchicalQP(
         robot,
         levels,

@@ -7,13 +7,15 @@ widens them just enough to contain the first level's solution so that its optimu
 feasible. Torque limits and the zero torque of failed joints are not limits of this kind: the
 solver builds them in (``HierarchicalQP.torque_scale``).
 
-Limits here: :class:`JointLimit` (position and velocity limits as viable acceleration bounds) and
-:class:`SelfMotionSpeedLimit` (how fast the levels below the task may move each joint).
+Limits here: :class:`JointLimit` (position and velocity limits as viable acceleration bounds),
+:class:`SelfMotionSpeedLimit` (how fast the levels below the task may move each joint) and
+:class:`FailedJointSpeedLimit` (a speed barrier on the failed joints, above the task).
 """
 
 from __future__ import annotations
 
 import hashlib
+import math
 from abc import ABC, abstractmethod
 from collections.abc import Iterable
 from typing import Any
@@ -281,4 +283,52 @@ class SelfMotionSpeedLimit(Limit):
         if act.locked:
             self._lb[list(act.locked)] = -np.inf
             self._ub[list(act.locked)] = np.inf
+        return self._lb, self._ub
+
+
+class FailedJointSpeedLimit(Limit):
+    """A speed barrier on the free-swinging and degraded joints, at every level, the first too:
+
+        −γ (v + q̇_j) ≤ q̈_j ≤ γ (v − q̇_j)
+
+    for every free-swinging joint and every joint whose torque scale is below 1, with v =
+    ``speed`` (rad/s) and γ = ``rate`` (1/s); other joints get no box. It is a control barrier
+    function on h = v − |q̇_j| (ḣ ≥ −γ h): the joint may approach v at a rate that falls as it
+    gets closer, and one already faster than v must slow down in proportion to the excess. A free
+    joint is braked only through the inertial coupling (A_F q̈ + h_F = 0 ties its q̈ to the
+    others'), so at the first level the barrier outranks the hand task: the hand gives way
+    before the failed joint reaches the speed at which the arm is lost (the halting rule's
+    3 rad/s, :mod:`ftc_opt.sim.halting`). When the barrier cannot hold within the torque limits,
+    the solver widens the box by the smallest slack (``SOLVED_WITH_LIMIT_SLACK``). Locked joints
+    get no box (their q̈ = 0 is an equality of the solver).
+    """
+
+    name = "failed_joint_speed"
+
+    def __init__(self, robot: RobotModel, speed: float, rate: float) -> None:
+        for label, value in (("speed", speed), ("rate", rate)):
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ShapeError(f"failed-joint {label} must be a number, got {value!r}")
+            if not (math.isfinite(value) and value > 0.0):
+                raise ShapeError(f"failed-joint {label} must be finite and > 0, got {value!r}")
+        k = robot.nq
+        self.speed = float(speed)
+        self.rate = float(rate)
+        self._inf = (np.full(k, -np.inf), np.full(k, np.inf))
+        self._lb, self._ub = np.zeros(k), np.zeros(k)
+
+    def bounds(self, ctx: TickContext) -> tuple[Array, Array]:
+        act = ctx.actuation
+        ix = act.index
+        if not (ix.free.size or act.scale):
+            return self._inf
+        watched = np.zeros(self._lb.shape[0], dtype=bool)
+        watched[ix.free] = True
+        if act.scale:
+            watched |= act.torque_scale < 1.0  # degraded (and the failed, 0)
+        watched[ix.locked] = False
+        qd = ctx.state.qd[watched]
+        self._lb[:], self._ub[:] = self._inf
+        self._ub[watched] = self.rate * (self.speed - qd)
+        self._lb[watched] = -self.rate * (self.speed + qd)
         return self._lb, self._ub
