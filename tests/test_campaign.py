@@ -473,21 +473,41 @@ def test_observer_campaign_records_decisions_and_is_summarised(tmp_path: Path) -
 
 def test_lost_torque_of_a_locked_joint_is_its_brake_torque() -> None:
     """A locked joint's command is applied (only the brake's reaction is unmodelled): its
-    observable torque is |λ|, not the command; a free joint's is its command."""
+    observable torque is its brake's, not the command; a free joint's is the command it lost.
+    Through the observer's lag K_O Δt = 0.2 a step c from tick 6 reads c (1 − 0.8^(k − 6)) (the
+    closed form); a torque sensor reads it at once."""
     from types import SimpleNamespace
 
     r = load_robot("panda")
-    t = np.arange(10) * 0.002
-    tau = np.full((10, r.nq), 5.0)
-    brake = np.zeros((10, r.nq))
-    brake[6:, 1] = [0.5, 3.0, -4.0, 0.1]  # joint 2 locked from t = 0.004 s
-    res = SimpleNamespace(t=t, tau_cmd=tau, brake_torque=brake)
-    theta0 = np.full(r.nq, 1.0)  # observable from 2 N m
-    ctrl = SimpleNamespace(isolator=SimpleNamespace(threshold_floor_per_joint=theta0))
-    failures = [
-        SimpleNamespace(joint="panda_joint2", mode="locked", t_fail=0.004, t_recover=None),
-        SimpleNamespace(joint="panda_joint4", mode="free", t_fail=0.01, t_recover=0.016),
-    ]
-    lost = episode_mod._lost_torque(res, SimpleNamespace(failures=failures), r, ctrl)
-    assert lost[0] == {"max": 4.0, "t_observable": pytest.approx(0.014), "source": "brake"}
-    assert lost[1] == {"max": 5.0, "t_observable": pytest.approx(0.010), "source": "command"}
+    n = 20
+    t = np.arange(n) * 0.002
+    tau = np.full((n, r.nq), 5.0)
+    brake = np.zeros((n, r.nq))
+    brake[6:, 1] = 3.0  # joint 2 locked from t = 0.004 s, holding 3 N m from tick 6
+    res = SimpleNamespace(t=t, tau_cmd=tau, brake_torque=brake, control_rate=500.0)
+    iso = SimpleNamespace(threshold_floor_per_joint=np.full(r.nq, 1.0))  # observable at 2 N m
+    failures = SimpleNamespace(
+        failures=[
+            SimpleNamespace(joint="panda_joint2", mode="locked", t_fail=0.004, t_recover=None),
+            SimpleNamespace(joint="panda_joint4", mode="free", t_fail=0.01, t_recover=0.03),
+        ]
+    )
+    observer = SimpleNamespace(
+        isolator=iso, torque_sensing=False, observer=SimpleNamespace(gain=100.0)
+    )
+    lost = episode_mod._lost_torque(res, failures, r, observer)
+    k = np.arange(n - 6)
+    lagged = 3.0 * (1.0 - 0.8**k)  # from tick 6 on
+    first = 6 + int(np.flatnonzero(lagged >= 2.0)[0])
+    assert lost[0]["source"] == "brake"
+    assert lost[0]["max"] == pytest.approx(lagged[-1])
+    assert lost[0]["t_observable"] == pytest.approx(t[first])
+    # the free joint: 5 N m lost from tick 5 to its recovery, through the same lag (ticks 5 … 14)
+    free = 5.0 * (1.0 - 0.8 ** np.arange(10))
+    assert lost[1]["source"] == "command"
+    assert lost[1]["max"] == pytest.approx(free[-1])
+    assert lost[1]["t_observable"] == pytest.approx(t[5 + int(np.flatnonzero(free >= 2.0)[0])])
+    sensed = SimpleNamespace(isolator=iso, torque_sensing=True)
+    lost = episode_mod._lost_torque(res, failures, r, sensed)
+    assert lost[0] == {"max": 3.0, "t_observable": pytest.approx(t[6]), "source": "brake"}
+    assert lost[1] == {"max": 5.0, "t_observable": pytest.approx(t[5]), "source": "command"}

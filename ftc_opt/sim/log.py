@@ -106,10 +106,11 @@ class EpisodeResult:
     ``locked`` (bool, n x k) the controller's view of the schedule at the tick; ``tick_us`` (µs)
     the wall time of ``controller.compute`` and ``tick_cpu_us`` (µs) the CPU time the calling
     thread spent in it (the wall time less what the operating system gave other processes; NaN
-    in logs written before it was recorded); ``brake_torque`` (N m, n x k) the torque the brake
-    of each locked joint (``mode="locked"``) applied during the tick's first physics step, 0 on
-    the other joints (NaN in logs written before it was recorded): what a locked joint's
-    momentum observer sees. A tick whose command was not applied (halt before or during the
+    in logs written before it was recorded); ``brake_torque`` (N m, n x k) the mean torque the
+    brake of each locked joint (``mode="locked"``) applied over the tick's control period (its
+    momentum per period, so the impulse that stops a moving joint shows as its mean), 0 on the
+    other joints (NaN in logs written before it was recorded): what a locked joint's momentum
+    observer sees. A tick whose command was not applied (halt before or during the
     call) is not logged.
     """
 

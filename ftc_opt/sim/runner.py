@@ -379,6 +379,7 @@ def run_episode(
     L_x, L_xd, L_xdd, L_gfs = (cols[c] for c in ("x", "x_d", "xdd_star", "gfs"))
     L_failed, L_locked, L_us = (cols[c] for c in ("failed", "locked", "tick_us"))
     L_cpu, L_brake = cols["tick_cpu_us"], cols["brake_torque"]
+    brake_now = np.zeros(k)
 
     show = duration > 5.0 if progress is None else bool(progress)
     label = f"{robot.name}/{getattr(controller, 'name', 'controller')}"
@@ -468,7 +469,15 @@ def run_episode(
                 sim.end_step()
                 if sub == 0:
                     L_app[i] = act_force
-                    sim.brake.torque(L_brake[i])
+                # the brakes' mean torque over the period so far (their momentum per period)
+                row = L_brake[i]
+                if sub == 0:
+                    sim.brake.torque(row)
+                else:
+                    sim.brake.torque(brake_now)
+                    row *= sub
+                    row += brake_now
+                    row /= sub + 1
                 if torque_sensor is not None and sub == n_sub - 1:
                     # what the drives applied in the period's last step (read before the next
                     # step: a failure or recovery there changes the brake at once)

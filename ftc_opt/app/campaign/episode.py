@@ -161,17 +161,30 @@ def observer_sensor(scenario: Scenario, torque: bool = False) -> EncoderSensor:
     )
 
 
+def observer_lag(x: np.ndarray, a: float) -> np.ndarray:
+    """x through the discrete first-order lag y_k = y_{k−1} + a (x_{k−1} − y_{k−1}), y_0 = 0."""
+    y = np.zeros(x.shape[0])
+    for k in range(1, x.shape[0]):
+        y[k] = y[k - 1] + a * (x[k - 1] - y[k - 1])
+    return y
+
+
 def _lost_torque(
     res: EpisodeResult, scenario: Scenario, robot: RobotModel, controller: ObservedController
 ) -> list[dict[str, float | str | None]]:
-    """Per failure, the torque the momentum observer can see at the failed joint while failed
-    (N m): the command it took away, (1 − s) |τ_cmd|, for a free-swinging (s = 0) or degraded
-    actuator, and the brake's torque |λ| for a locked joint (the command is applied there; only
-    the brake's reaction is unmodelled). Its largest value (``max``) and the first time (s) it
-    reached twice the isolator's absolute threshold θ₀ of that joint (``t_observable``; None if
-    never): what makes a failure observable at all; ``source`` says which (``"brake"`` or
-    ``"command"``)."""
+    """Per failure, the torque the isolator can see at the failed joint while failed (N m): the
+    torque the model does not explain, τ_f = (s − 1) τ_cmd for a free-swinging (s = 0) or degraded
+    actuator and the brake's mean torque over each period for a locked joint (its command is
+    applied; only the brake's reaction is unmodelled), through the momentum observer's lag when
+    there is one (r*_k = r*_{k−1} + K_O Δt (τ_f,k−1 − r*_{k−1}) from r* = 0 at the failure: the
+    residual an exact model would show; a joint torque sensor reads τ_f without it). Its largest
+    magnitude (``max``) and the first time (s) it reached twice the isolator's absolute threshold
+    θ₀ of that joint (``t_observable``; None if never): what makes a failure observable at all;
+    ``source`` says which torque (``"brake"`` or ``"command"``)."""
     theta0 = controller.isolator.threshold_floor_per_joint
+    obs = None if controller.torque_sensing else controller.observer
+    gain = None if obs is None else obs.gain
+    step = 1.0 / res.control_rate
     out: list[dict[str, float | str | None]] = []
     for f in scenario.failures:
         j = robot.joint_index(f.joint)
@@ -179,9 +192,10 @@ def _lost_torque(
         sel = (res.t >= f.t_fail) & (res.t < end)
         brake = res.brake_torque if f.mode == "locked" else None
         if brake is not None:
-            lost = np.abs(brake[sel, j])
+            tau_f = brake[sel, j]
         else:
-            lost = (1.0 - (f.scale if f.mode == "degraded" else 0.0)) * np.abs(res.tau_cmd[sel, j])
+            tau_f = ((f.scale if f.mode == "degraded" else 0.0) - 1.0) * res.tau_cmd[sel, j]
+        lost = np.abs(tau_f if gain is None else observer_lag(tau_f, gain * step))
         hit = np.flatnonzero(lost >= 2.0 * theta0[j])
         out.append(
             {
