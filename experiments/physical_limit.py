@@ -5,7 +5,8 @@ and for a sample of the ``standard`` campaign's scenarios whose first failure is
 and whose plant has the nominal inertias (so that the problem's model is the plant; the plant's
 joint damping and Coulomb friction are in it), or, with ``--lost-by METHOD``, for every scenario
 that METHOD lost, whatever its failures and plant (a perturbed plant's problem is built on
-:func:`ftc_opt.campaign.plant.plant_robot`, the robot with the plant's inertias), this script
+:func:`ftc_opt.campaign.plant.plant_robot`, the robot with the plant's inertias; the start state
+is still ``hqp_gfs``'s), this script
 
 1. runs ``hqp_gfs`` on the scenario up to the failure instant t_f (same plant, sensor and
    reference as the campaign episode) and takes the true state (q, q̇) there;
@@ -25,7 +26,7 @@ that METHOD lost, whatever its failures and plant (a perturbed plant's problem i
         [--robots humanoid_arm panda] [--indices I ...] [--skip-campaign] [--skip-experiments]
         [--backdrive LEVEL]  # the experiments with the failed joint back-driven
     python experiments/physical_limit.py --skip-experiments --friction --lost-by hqp_gfs \
-        --per-robot 100 --name _lost_hqp_gfs  # every scenario hqp_gfs lost
+        --name _lost_hqp_gfs  # every scenario hqp_gfs lost
 
 Writes ``experiments.json`` (or ``experiments_backdrive_<LEVEL>.json``) and
 ``campaign_standard.json``, each naming the commit and dirty flag of the code.
@@ -314,6 +315,9 @@ def campaign_sample(
     whatever their failures and plants (a perturbed plant's problem models the plant's
     inertias, :func:`~ftc_opt.campaign.plant.plant_robot`)."""
     recs = [json.loads(line) for line in episodes.read_text(encoding="utf-8").splitlines()]
+    methods = sorted({str(r["method"]) for r in recs})
+    if lost_by is not None and lost_by not in methods:
+        raise SystemExit(f"--lost-by {lost_by!r}: {episodes} has the methods {methods}")
     outcome: dict[str, dict[str, bool]] = {}
     meta: dict[str, dict[str, Any]] = {}
     commits = sorted({str(r["commit"]) for r in recs})
@@ -451,7 +455,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", default="results/limits")
     ap.add_argument("--robots", nargs="+", default=["humanoid_arm", "panda"])
-    ap.add_argument("--per-robot", type=int, default=9)
+    ap.add_argument("--per-robot", type=int, default=None, help="default 9; with --lost-by, all")
     ap.add_argument(
         "--indices", type=int, nargs="+", default=None, help="campaign: only these scenarios"
     )
@@ -520,9 +524,10 @@ def main(argv: list[str] | None = None) -> int:
         path = atomic.write_json(out / f"experiments{tag}.json", data)
         print(f"wrote {path}")
     if not args.skip_campaign:
+        per_robot = args.per_robot or (9 if args.lost_by is None else 10**6)
         sample, outcome, commits = campaign_sample(
             args.robots,
-            args.per_robot,
+            per_robot,
             Path(args.episodes),
             args.friction,
             args.indices,
@@ -562,7 +567,7 @@ def main(argv: list[str] | None = None) -> int:
             )
             + ("" if args.indices is None else f", among indices {args.indices}"),
             "lost_by": args.lost_by,
-            "per_robot": args.per_robot,
+            "per_robot": per_robot,
             "survival": survival_table(rows),
             "cases": rows,
             **provenance(),

@@ -225,7 +225,8 @@ def physical_limit(
     """Solve the problem of the module docstring.
 
     Args:
-        robot: the arm (the problem uses its nominal inertias: the plant must have them).
+        robot: the arm whose inertias the problem models: the plant's (for a campaign plant
+            with perturbed inertias, :func:`ftc_opt.campaign.plant.plant_robot`).
         q0, qd0: state at ``t0`` (rad, rad/s).
         x_ref: (N + 1, 3) hand reference at the nodes t₀ + i dt (m); N = len − 1 steps.
         schedule: the failures; node i is constrained by the segment at t_i.

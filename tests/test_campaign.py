@@ -471,43 +471,89 @@ def test_observer_campaign_records_decisions_and_is_summarised(tmp_path: Path) -
         run_campaign(TINY, observer, **quiet)  # type: ignore[arg-type]
 
 
-def test_lost_torque_of_a_locked_joint_is_its_brake_torque() -> None:
-    """A locked joint's command is applied (only the brake's reaction is unmodelled): its
-    observable torque is its brake's, not the command; a free joint's is the command it lost.
-    Through the observer's lag K_O Δt = 0.2 a step c from tick 6 reads c (1 − 0.8^(k − 6)) (the
-    closed form); a torque sensor reads it at once."""
+def test_lost_torque_is_what_the_model_does_not_explain() -> None:
+    """A locked joint's actuator applies nothing and its brake λ holds: the observer sees
+    λ − Γ (Γ the clipped command); a free joint's −Γ. Through the observer's lag K_O Δt = 0.2 a
+    step c from tick 6 reads c (1 − 0.8^(k − 6)) (the closed form); a torque sensor reads it one
+    period late. The tick whose period the failure began in counts."""
     from types import SimpleNamespace
 
     r = load_robot("panda")
     n = 20
     t = np.arange(n) * 0.002
     tau = np.full((n, r.nq), 5.0)
+    tau[:, 3] = 1e3  # clipped to τ_max
     brake = np.zeros((n, r.nq))
-    brake[6:, 1] = 3.0  # joint 2 locked from t = 0.004 s, holding 3 N m from tick 6
-    res = SimpleNamespace(t=t, tau_cmd=tau, brake_torque=brake, control_rate=500.0)
+    brake[6:, 1] = 8.0  # joint 2 locked at t = 0.011 s (in tick 5's period), 8 N m from tick 6
+    res = SimpleNamespace(
+        t=t, tau_cmd=tau, brake_torque=brake, control_rate=500.0, tau_max=r.tau_max
+    )
     iso = SimpleNamespace(threshold_floor_per_joint=np.full(r.nq, 1.0))  # observable at 2 N m
     failures = SimpleNamespace(
         failures=[
-            SimpleNamespace(joint="panda_joint2", mode="locked", t_fail=0.004, t_recover=None),
+            SimpleNamespace(joint="panda_joint2", mode="locked", t_fail=0.011, t_recover=None),
             SimpleNamespace(joint="panda_joint4", mode="free", t_fail=0.01, t_recover=0.03),
         ]
     )
     observer = SimpleNamespace(
-        isolator=iso, torque_sensing=False, observer=SimpleNamespace(gain=100.0)
+        isolator=iso, torque_sensing=False, observer=SimpleNamespace(gain=100.0, dt=0.002)
     )
     lost = episode_mod._lost_torque(res, failures, r, observer)
-    k = np.arange(n - 6)
-    lagged = 3.0 * (1.0 - 0.8**k)  # from tick 6 on
-    first = 6 + int(np.flatnonzero(lagged >= 2.0)[0])
+    # locked: −5 at tick 5 (λ = 0 yet), 8 − 5 = 3 from tick 6, lagged
+    x = np.r_[-5.0, np.full(n - 6, 3.0)]
+    y = np.zeros(x.size)
+    for k in range(1, x.size):
+        y[k] = 0.8 * y[k - 1] + 0.2 * x[k - 1]
+    first = 5 + int(np.flatnonzero(np.abs(y) >= 2.0)[0])
     assert lost[0]["source"] == "brake"
-    assert lost[0]["max"] == pytest.approx(lagged[-1])
+    assert lost[0]["max"] == pytest.approx(np.abs(y).max())
     assert lost[0]["t_observable"] == pytest.approx(t[first])
-    # the free joint: 5 N m lost from tick 5 to its recovery, through the same lag (ticks 5 … 14)
-    free = 5.0 * (1.0 - 0.8 ** np.arange(10))
+    # free: −τ_max (the clipped command) from tick 5 to the recovery (ticks 5 … 14)
+    free = r.tau_max[3] * (1.0 - 0.8 ** np.arange(10))
     assert lost[1]["source"] == "command"
     assert lost[1]["max"] == pytest.approx(free[-1])
     assert lost[1]["t_observable"] == pytest.approx(t[5 + int(np.flatnonzero(free >= 2.0)[0])])
     sensed = SimpleNamespace(isolator=iso, torque_sensing=True)
     lost = episode_mod._lost_torque(res, failures, r, sensed)
-    assert lost[0] == {"max": 3.0, "t_observable": pytest.approx(t[6]), "source": "brake"}
-    assert lost[1] == {"max": 5.0, "t_observable": pytest.approx(t[5]), "source": "command"}
+    assert lost[0] == {"max": 5.0, "t_observable": pytest.approx(t[6]), "source": "brake"}
+    assert lost[1]["max"] == pytest.approx(r.tau_max[3])
+    assert lost[1]["t_observable"] == pytest.approx(t[6])
+
+
+def test_seen_torque_is_the_observers_residual_on_a_locked_joint() -> None:
+    """The unexplained torque of a locked elbow (engaged mid-period, at an odd millisecond),
+    through the observer's lag, against the MomentumObserver's own residual in an episode with
+    exact sensing and the nominal plant."""
+    from ftc_opt.app.experiments import SCENARIOS, give_preview
+    from ftc_opt.campaign.distribution import FailureSpec
+    from ftc_opt.detection import ObservedController
+    from ftc_opt.detection import observer as observer_mod
+    from ftc_opt.simulation import FailureSchedule, hand_position, run_episode
+
+    r = load_robot("humanoid_arm")
+    c = ObservedController(episode_mod.make_controller(r, "hqp_gfs", ["shoulder_roll"]))
+    seen_r: list[np.ndarray] = []
+    update = observer_mod.MomentumObserver.update
+
+    def record(self, *args):  # type: ignore[no-untyped-def]
+        out = update(self, *args)
+        seen_r.append(out.copy())
+        return out
+
+    traj = SCENARIOS["fast_motion"].trajectory(hand_position(r, r.home))
+    give_preview(c, traj)
+    j, t_fail = 3, 0.201
+    sched = FailureSchedule.single(r, [r.joint_names[j]], t_fail, None, mode="locked")
+    try:
+        observer_mod.MomentumObserver.update = record  # type: ignore[method-assign]
+        res = run_episode(r, c, traj, sched, 0.3, progress=False)
+    finally:
+        observer_mod.MomentumObserver.update = update  # type: ignore[method-assign]
+    assert res.completed
+    residual = np.array(seen_r)[-res.n_ticks :, j]  # the episode's ticks (not the warm-up's)
+    f = FailureSpec(joint=r.joint_names[j], mode="locked", t_fail=t_fail, t_recover=None)
+    t, seen = episode_mod.seen_torque(res, f, j, c.observer.gain * c.observer.dt)
+    assert t[0] < t_fail  # the period the brake engaged in
+    rows = np.searchsorted(res.t, t)
+    assert np.abs(seen).max() > 5.0  # a real load
+    np.testing.assert_allclose(seen, residual[rows], atol=0.02 * np.abs(seen).max())

@@ -756,29 +756,38 @@ def test_failed_joint_speed_barrier_follows_its_closed_form() -> None:
 
 
 def test_failed_joint_speed_barrier_outranks_the_hand(shipped: str) -> None:
-    """A free joint just below the barrier: the first level's q̈ there respects it (or reports
-    the slack it needed), also in states where the hand level alone would cross it, and the
-    hand is never served better than without the barrier."""
+    """Every joint degraded and just below the barrier: the first level's q̈ respects the barrier
+    on all of them (or reports the slack it needed), and the hand, which the level alone serves
+    exactly, gives way where the barrier leaves it too little (in some of the states)."""
     r = robot(shipped)
     st = RobotState(r)
     lim = FailedJointSpeedLimit(r, 1.0, 10.0)
     hqp = HierarchicalQP(r, [[HandTask()]], [lim])
     alone = HierarchicalQP(r, [[HandTask()]], [])
-    act = JointSelection(K, (1,))
-    moved = 0
+    act = JointSelection(K, (), scale=(0.9,) * K)
+    gave_way = 0
     for q, _, xdd in random_states(shipped, 6, seed=23):
-        qd = np.zeros(K)
-        qd[1] = 0.99  # 0.01 rad/s below the barrier: q̈₁ ≤ 0.1 rad/s²
+        qd = np.full(K, 0.99)  # 0.01 rad/s below the barrier: q̈ ≤ 0.1 rad/s² on every joint
         st.update(q, qd)
         res, top = hqp.solve(st, xdd, act), alone.solve(st, xdd, act)
         assert res.found and top.found
         lb, ub = lim.bounds(ctx(st, xdd, act))
-        assert res.qdd[1] <= ub[1] + 1e-6 + res.limit_slack
-        assert res.qdd[1] >= lb[1] - 1e-6 - res.limit_slack
-        # the hand is never served better than by the hand level alone
+        assert np.all(res.qdd <= ub + 1e-6 + res.limit_slack)
+        assert np.all(res.qdd >= lb - 1e-6 - res.limit_slack)
         assert res.levels[0].residual >= top.levels[0].residual - 1e-6
-        moved += top.qdd[1] > ub[1] + 1e-3  # the free joint would have crossed the barrier
-    assert moved > 0
+        gave_way += res.levels[0].residual > top.levels[0].residual + 1e-3
+    assert gave_way > 0
+
+
+def test_gfs_hqp_adds_the_speed_barrier_only_when_asked() -> None:
+    r = robot("panda")
+    kinds = [type(lim) for lim in gfs_hqp(r, [1], HqpSettings()).limits]
+    assert FailedJointSpeedLimit not in kinds
+    ctrl = gfs_hqp(r, [1], HqpSettings(speed_barrier=2.5, speed_barrier_rate=20.0))
+    (barrier,) = [lim for lim in ctrl.limits if isinstance(lim, FailedJointSpeedLimit)]
+    assert (barrier.speed, barrier.rate) == (2.5, 20.0)
+    with pytest.raises(ShapeError, match="limit_dt must be < 1"):
+        HqpSettings(speed_barrier=2.5, speed_barrier_rate=600.0)
 
 
 def test_the_speed_limit_binds_the_self_motion_and_not_the_task(shipped: str) -> None:

@@ -312,6 +312,31 @@ def test_equality_lock_agrees_with_exact_lock(tmp_path: Path) -> None:
         assert np.all(res.brake_torque[~res.locked[:, 1], 1] == 0.0)
 
 
+def test_brake_torque_is_the_mean_over_the_control_period(monkeypatch) -> None:
+    """Four physics steps per period: each logged row is the mean of the brake's λ over its
+    period's four steps (recorded at every step), the stopping impulse included."""
+    from ftc_opt.sim import brakes
+
+    r, q0 = humanoid_q0()
+    steps: list[np.ndarray] = []
+    torque = brakes._ExactBrake.torque
+
+    def record(self, out):  # type: ignore[no-untyped-def]
+        torque(self, out)
+        steps.append(out.copy())
+
+    monkeypatch.setattr(brakes._ExactBrake, "torque", record)
+    c = JointPD(r, extra=lambda t: np.full(r.nq, 8.0 * math.sin(30.0 * t)))
+    sched = FailureSchedule.single(r, "shoulder_roll", 0.1005, 0.2, mode="locked")
+    res = run_episode(r, c, regulate(r, q0), sched, 0.3, q0=q0, anticipated=(), physics_dt=0.0005)
+    assert res.completed and res.brake_torque is not None
+    per_step = np.array(steps).reshape(res.n_ticks, 4, r.nq)
+    np.testing.assert_allclose(res.brake_torque, per_step.mean(axis=1), rtol=0, atol=1e-12)
+    j = r.joint_index("shoulder_roll")
+    engage = np.flatnonzero(res.t <= 0.1005)[-1]  # the period the brake engaged in
+    assert abs(res.brake_torque[engage, j]) > 3 * abs(res.brake_torque[engage + 5, j])
+
+
 # ---------------------------------------------------------------------- halting rule
 class SeesGc(JointPD):
     """Records whether Python's cyclic garbage collector is on at each tick."""

@@ -11,14 +11,15 @@ is the halt when there is one), from the isolator's decisions on joint j in that
 
 Observable failures. A free or degraded actuator that was never asked for much torque while it
 was failed leaves no trace in any residual (nor much in the motion), nor does a brake that never
-had to hold much: a failure counts as *observable* when the torque the isolator can see at the
-joint reached twice the isolator's absolute threshold θ₀ of that joint within its window: the
-torque the model does not explain, (s − 1) τ_cmd,j for a free or degraded joint and the brake's
-mean torque over each period for a locked one, through the momentum observer's lag K_O (the
-residual an exact model would show; a torque sensor reads it without lag), recorded by the
-episode as ``lost_torque`` (its maximum and the first time it reached 2 θ₀); figures are also given over observable failures alone, with the
-isolation delay counted from that time as well as from the failure. Locked failures of episodes
-that did not record the brake's torque (``source`` not ``"brake"``) are always counted.
+had to hold more than the command asked: a failure counts as *observable* when the torque the
+model does not explain at the joint, τ_drive − Γ (Γ the clipped command; τ_drive = s Γ for a
+free or degraded actuator, the brake's mean torque for a locked joint), seen through the
+momentum observer's lag K_O (the residual an exact model would show; one period late with
+torque sensors), reached twice the isolator's absolute threshold θ₀ of that joint within its
+window; the episode records it as ``lost_torque`` (its maximum and the first time it reached
+2 θ₀). Figures are also given over observable failures alone, with the isolation delay counted
+from that time as well as from the failure. Locked failures of episodes that did not record the
+brake's torque (``source`` not ``"brake"``) are always counted.
 
 False alarms: ``pending`` decisions made while no failure is active anywhere in the arm
 (failure-free time: before the first failure, and after every failure has recovered), over

@@ -32,7 +32,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from ...campaign.distribution import MotionSpec, Scenario
+from ...campaign.distribution import FailureSpec, MotionSpec, Scenario
 from ...campaign.plant import JointSensor, build_plant
 from ...control.base import Controller
 from ...detection import (
@@ -173,38 +173,55 @@ def _lost_torque(
     res: EpisodeResult, scenario: Scenario, robot: RobotModel, controller: ObservedController
 ) -> list[dict[str, float | str | None]]:
     """Per failure, the torque the isolator can see at the failed joint while failed (N m): the
-    torque the model does not explain, τ_f = (s − 1) τ_cmd for a free-swinging (s = 0) or degraded
-    actuator and the brake's mean torque over each period for a locked joint (its command is
-    applied; only the brake's reaction is unmodelled), through the momentum observer's lag when
-    there is one (r*_k = r*_{k−1} + K_O Δt (τ_f,k−1 − r*_{k−1}) from r* = 0 at the failure: the
-    residual an exact model would show; a joint torque sensor reads τ_f without it). Its largest
-    magnitude (``max``) and the first time (s) it reached twice the isolator's absolute threshold
-    θ₀ of that joint (``t_observable``; None if never): what makes a failure observable at all;
-    ``source`` says which torque (``"brake"`` or ``"command"``)."""
+    torque the model does not explain, τ_f = τ_drive − Γ, Γ the command clipped to ±τ_max (what
+    the observer takes to act) and τ_drive what acted: s Γ for a free-swinging (s = 0) or
+    degraded actuator, the brake's mean torque over the period for a locked joint (its actuator
+    applies nothing). It is taken from the period in which the failure began, through the
+    momentum observer's lag (r*_k = r*_{k−1} + K_O Δt (τ_f,k−1 − r*_{k−1}) from r* = 0: the
+    residual an exact model would show) or, with joint torque sensors, one period late (the
+    reading of a period is the next tick's; the period's mean stands for the sensor's last-step
+    reading, which differs only in the period a brake engages). Its largest magnitude (``max``)
+    and the first time (s) it reached twice the isolator's absolute threshold θ₀ of that joint
+    (``t_observable``; None if never): what makes a failure observable at all; ``source`` says
+    what acted on a locked joint (``"brake"``) or that only the command was lost
+    (``"command"``)."""
     theta0 = controller.isolator.threshold_floor_per_joint
     obs = None if controller.torque_sensing else controller.observer
-    gain = None if obs is None else obs.gain
-    step = 1.0 / res.control_rate
+    a = 1.0 if obs is None else obs.gain * obs.dt
     out: list[dict[str, float | str | None]] = []
     for f in scenario.failures:
         j = robot.joint_index(f.joint)
-        end = math.inf if f.t_recover is None else f.t_recover
-        sel = (res.t >= f.t_fail) & (res.t < end)
-        brake = res.brake_torque if f.mode == "locked" else None
-        if brake is not None:
-            tau_f = brake[sel, j]
-        else:
-            tau_f = ((f.scale if f.mode == "degraded" else 0.0) - 1.0) * res.tau_cmd[sel, j]
-        lost = np.abs(tau_f if gain is None else observer_lag(tau_f, gain * step))
+        t, seen = seen_torque(res, f, j, a)
+        lost = np.abs(seen)
         hit = np.flatnonzero(lost >= 2.0 * theta0[j])
         out.append(
             {
                 "max": float(lost.max()) if lost.size else 0.0,
-                "t_observable": float(res.t[sel][hit[0]]) if hit.size else None,
-                "source": "command" if brake is None else "brake",
+                "t_observable": float(t[hit[0]]) if hit.size else None,
+                "source": "brake"
+                if f.mode == "locked" and res.brake_torque is not None
+                else "command",
             }
         )
     return out
+
+
+def seen_torque(
+    res: EpisodeResult, f: FailureSpec, j: int, a: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """(t, r*) of :func:`_lost_torque` for failure ``f`` at joint j: the ticks from the one
+    whose period the failure began in to its recovery, and the unexplained torque τ_drive − Γ
+    there through the lag y_k = y_{k−1} + a (x_{k−1} − y_{k−1}) (a = K_O Δt; 1 for one period
+    late)."""
+    period = 1.0 / res.control_rate
+    end = math.inf if f.t_recover is None else f.t_recover
+    sel = (res.t > f.t_fail - period + 1e-9) & (res.t < end)
+    cmd = np.clip(res.tau_cmd[sel, j], -res.tau_max[j], res.tau_max[j])
+    if f.mode == "locked" and res.brake_torque is not None:
+        tau_f = res.brake_torque[sel, j] - cmd
+    else:
+        tau_f = ((f.scale if f.mode == "degraded" else 0.0) - 1.0) * cmd
+    return res.t[sel], observer_lag(tau_f, a)
 
 
 @dataclass(frozen=True)

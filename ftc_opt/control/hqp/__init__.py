@@ -100,7 +100,8 @@ class HqpSettings:
     anticipated_speed: float = 1.0  # its bound on anticipated, failed and degraded joints, rad/s
     iteration_budget: int = 800  # proxsuite inner iterations shared by one tick's solves
     speed_barrier: float = float("inf")  # v of FailedJointSpeedLimit, rad/s; inf: none
-    speed_barrier_rate: float = 10.0  # its γ, 1/s
+    speed_barrier_rate: float = 10.0  # its γ, 1/s, with γ limit_dt < 1 (hqp_gfs only: the
+    # inner HQP of mpc_gfs has its own limits)
 
     def __post_init__(self) -> None:
         b = self.iteration_budget
@@ -113,6 +114,11 @@ class HqpSettings:
         r = self.speed_barrier_rate
         if isinstance(r, bool) or not isinstance(r, (int, float)) or not 0 < r < float("inf"):
             raise ShapeError(f"HqpSettings.speed_barrier_rate must be finite, > 0 (1/s), got {r!r}")
+        if r * self.limit_dt >= 1.0:
+            raise ShapeError(
+                f"HqpSettings.speed_barrier_rate × limit_dt must be < 1 (a stable barrier), got "
+                f"{r!r} × {self.limit_dt!r}"
+            )
 
 
 def gfs_hqp(
