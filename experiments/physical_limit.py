@@ -303,7 +303,7 @@ def experiment_cases(robots: list[str], level: float, damping: float) -> list[Ca
 
 def campaign_sample(
     robots: list[str],
-    per_robot: int,
+    per_robot: int | None,
     episodes: Path,
     friction: bool = False,
     indices: list[int] | None = None,
@@ -311,8 +311,8 @@ def campaign_sample(
 ) -> tuple[list[tuple[Case, Scenario]], dict[str, dict[str, bool]], str]:
     """The first ``per_robot`` scenarios (by index, among ``indices`` when given) of each robot
     whose first failure is free and whose plant has nominal inertias, with each method's
-    survival from ``episodes``; with ``lost_by``, the first ``per_robot`` that method lost,
-    whatever their failures and plants (a perturbed plant's problem models the plant's
+    survival from ``episodes``; with ``lost_by``, the first ``per_robot`` (None: all) that
+    method lost, whatever their failures and plants (a perturbed plant's problem models the plant's
     inertias, :func:`~ftc_opt.campaign.plant.plant_robot`)."""
     recs = [json.loads(line) for line in episodes.read_text(encoding="utf-8").splitlines()]
     methods = sorted({str(r["method"]) for r in recs})
@@ -524,7 +524,7 @@ def main(argv: list[str] | None = None) -> int:
         path = atomic.write_json(out / f"experiments{tag}.json", data)
         print(f"wrote {path}")
     if not args.skip_campaign:
-        per_robot = args.per_robot or (9 if args.lost_by is None else 10**6)
+        per_robot = args.per_robot or (9 if args.lost_by is None else None)
         sample, outcome, commits = campaign_sample(
             args.robots,
             per_robot,

@@ -552,7 +552,8 @@ def test_seen_torque_is_the_observers_residual_on_a_locked_joint() -> None:
     assert res.completed
     residual = np.array(seen_r)[-res.n_ticks :, j]  # the episode's ticks (not the warm-up's)
     f = FailureSpec(joint=r.joint_names[j], mode="locked", t_fail=t_fail, t_recover=None)
-    t, seen = episode_mod.seen_torque(res, f, j, c.observer.gain * c.observer.dt)
+    t, seen, source = episode_mod.seen_torque(res, f, j, c.observer.gain * c.observer.dt)
+    assert source == "brake"
     assert t[0] < t_fail  # the period the brake engaged in
     rows = np.searchsorted(res.t, t)
     assert np.abs(seen).max() > 5.0  # a real load

@@ -319,13 +319,15 @@ def test_brake_torque_is_the_mean_over_the_control_period(monkeypatch) -> None:
 
     r, q0 = humanoid_q0()
     steps: list[np.ndarray] = []
-    torque = brakes._ExactBrake.torque
+    before_step2 = brakes._ExactBrake.before_step2
 
-    def record(self, out):  # type: ignore[no-untyped-def]
-        torque(self, out)
-        steps.append(out.copy())
+    def record(self):  # type: ignore[no-untyped-def]
+        before_step2(self)  # every physics step: λ on the locked joints, 0 elsewhere
+        out = np.zeros(r.nq)
+        brakes._ExactBrake.torque(self, out)
+        steps.append(out)
 
-    monkeypatch.setattr(brakes._ExactBrake, "torque", record)
+    monkeypatch.setattr(brakes._ExactBrake, "before_step2", record)
     c = JointPD(r, extra=lambda t: np.full(r.nq, 8.0 * math.sin(30.0 * t)))
     sched = FailureSchedule.single(r, "shoulder_roll", 0.1005, 0.2, mode="locked")
     res = run_episode(r, c, regulate(r, q0), sched, 0.3, q0=q0, anticipated=(), physics_dt=0.0005)

@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..detection.sensing import noisy_quantised
-from ..model.mujoco_build import subtree_static_inertia
+from ..model.mujoco_build import mj_names, subtree_static_inertia
 from ..model.robot import RobotModel
 from .distribution import CampaignError, PlantSpec, SensorSpec
 
@@ -86,11 +86,9 @@ def plant_robot(robot: RobotModel, plant: mujoco.MjModel) -> RobotModel:
     for i, name in enumerate(robot.joint_names):
         jid = mujoco.mj_name2id(plant, mujoco.mjtObj.mjOBJ_JOINT, name)
         if jid < 0:
-            names = [
-                mujoco.mj_id2name(plant, mujoco.mjtObj.mjOBJ_JOINT, j) for j in range(plant.njnt)
-            ]
             raise CampaignError(
-                f"joint {name!r} of {robot.name} is not in the plant, whose joints are {names}"
+                f"joint {name!r} of {robot.name} is not in the plant, whose joints are "
+                f"{mj_names(plant, mujoco.mjtObj.mjOBJ_JOINT)}"
             )
         model.inertias[i + 1] = subtree_static_inertia(simulated, int(plant.jnt_bodyid[jid]), arm)
         model.damping[i] = plant.dof_damping[plant.jnt_dofadr[jid]]

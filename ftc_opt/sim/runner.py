@@ -457,6 +457,7 @@ def run_episode(
                 L_failed[i] = seg.failed_mask
                 L_locked[i] = seg.locked_mask
                 L_brake[i] = 0.0  # the period's mean, accumulated step by step below
+                braked = False  # whether a brake held in this period yet (else the mean is 0)
                 L_us[i] = (t1 - t0) * 1e-3
                 L_cpu[i] = (c1 - c0) * 1e-3
             try:
@@ -471,10 +472,12 @@ def run_episode(
                 if sub == 0:
                     L_app[i] = act_force
                 # the brakes' mean torque over the period's steps so far (their momentum)
-                sim.brake.torque(brake_now)
-                brake_now -= L_brake[i]
-                brake_now /= sub + 1
-                L_brake[i] += brake_now
+                braked = braked or bool(sim.brake.locked)
+                if braked:
+                    sim.brake.torque(brake_now)
+                    brake_now -= L_brake[i]
+                    brake_now /= sub + 1
+                    L_brake[i] += brake_now
                 if torque_sensor is not None and sub == n_sub - 1:
                     # what the drives applied in the period's last step (read before the next
                     # step: a failure or recovery there changes the brake at once)

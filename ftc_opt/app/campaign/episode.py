@@ -191,16 +191,14 @@ def _lost_torque(
     out: list[dict[str, float | str | None]] = []
     for f in scenario.failures:
         j = robot.joint_index(f.joint)
-        t, seen = seen_torque(res, f, j, a)
+        t, seen, source = seen_torque(res, f, j, a)
         lost = np.abs(seen)
         hit = np.flatnonzero(lost >= 2.0 * theta0[j])
         out.append(
             {
                 "max": float(lost.max()) if lost.size else 0.0,
                 "t_observable": float(t[hit[0]]) if hit.size else None,
-                "source": "brake"
-                if f.mode == "locked" and res.brake_torque is not None
-                else "command",
+                "source": source,
             }
         )
     return out
@@ -208,20 +206,19 @@ def _lost_torque(
 
 def seen_torque(
     res: EpisodeResult, f: FailureSpec, j: int, a: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """(t, r*) of :func:`_lost_torque` for failure ``f`` at joint j: the ticks from the one
-    whose period the failure began in to its recovery, and the unexplained torque τ_drive − Γ
+) -> tuple[np.ndarray, np.ndarray, str]:
+    """(t, r*, source) of :func:`_lost_torque` for failure ``f`` at joint j: the ticks from the
+    one whose period the failure began in to its recovery, the unexplained torque τ_drive − Γ
     there through the lag y_k = y_{k−1} + a (x_{k−1} − y_{k−1}) (a = K_O Δt; 1 for one period
-    late)."""
+    late), and what acted (``"brake"``, or ``"command"``: a lost command only)."""
     period = 1.0 / res.control_rate
     end = math.inf if f.t_recover is None else f.t_recover
     sel = (res.t > f.t_fail - period + 1e-9) & (res.t < end)
     cmd = np.clip(res.tau_cmd[sel, j], -res.tau_max[j], res.tau_max[j])
     if f.mode == "locked" and res.brake_torque is not None:
-        tau_f = res.brake_torque[sel, j] - cmd
-    else:
-        tau_f = ((f.scale if f.mode == "degraded" else 0.0) - 1.0) * cmd
-    return res.t[sel], observer_lag(tau_f, a)
+        return res.t[sel], observer_lag(res.brake_torque[sel, j] - cmd, a), "brake"
+    tau_f = ((f.scale if f.mode == "degraded" else 0.0) - 1.0) * cmd
+    return res.t[sel], observer_lag(tau_f, a), "command"
 
 
 @dataclass(frozen=True)

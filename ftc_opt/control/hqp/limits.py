@@ -322,10 +322,7 @@ class FailedJointSpeedLimit(Limit):
         ix = act.index
         if not (ix.free.size or act.scale):
             return self._inf
-        watched = np.zeros(self._lb.shape[0], dtype=bool)
-        watched[ix.free] = True
-        if act.scale:
-            watched |= act.torque_scale < 1.0  # degraded (and the failed, 0)
+        watched = act.torque_scale < 1.0  # failed (0) and degraded
         watched[ix.locked] = False
         qd = ctx.state.qd[watched]
         self._lb[:], self._ub[:] = self._inf
