@@ -471,6 +471,41 @@ def test_no_detection_in_the_grace_after_a_recovery() -> None:
     assert (1, JointMode.PENDING) in run(recover=True, start=62, grace=0.0)
 
 
+def _stopping_joint(lock_wait: int, stop: int | None) -> list[tuple[int, JointMode]]:
+    """Joint 3 moves at 0.2 rad/s from tick 60 and, when ``stop`` is given, stops dead at that
+    tick (a brake); a residual step of 20 N m on it from tick 100, three ticks before the stop,
+    as when a locked joint's onset is found a few ticks early. The decisions on it, by tick."""
+    from ftc_opt.detection import FaultIsolator
+
+    r = robot(ROBOT)
+    k, dt = r.nq, 0.002
+    iso = FaultIsolator(r, IsolationSettings(lock_wait=lock_wait), dt=dt)
+    q, zeros = r.home.copy(), np.zeros(k)
+    for i in range(160):
+        qd, res = zeros.copy(), zeros.copy()
+        if i >= 60 and (stop is None or i < stop):
+            q[3] += 0.2 * dt
+            qd[3] = 0.2
+        if i >= 100:
+            res[3] = 20.0
+        iso.update(i * dt, q.copy(), qd, res, zeros, zeros)
+    return [(round(d.t / dt), d.mode) for d in iso.decisions if d.joint == 3]
+
+
+def test_a_joint_stopped_after_an_early_onset_is_locked() -> None:
+    """The onset falls before the stop, so the first lock window still holds the joint's last
+    motion: without ``lock_wait`` the stopped joint is taken for free, with it the window slides
+    on until it holds only the stillness, and the joint is locked. A joint that keeps moving is
+    announced free at the same tick either way."""
+    early = _stopping_joint(0, stop=103)
+    assert early[-1][1] is JointMode.FREE
+    waited = _stopping_joint(10, stop=103)
+    assert waited[0][1] is JointMode.PENDING and waited[-1][1] is JointMode.LOCKED
+    assert waited[-1][0] >= 102 + 10 - 1  # its last move at tick 102: a window of stillness
+    assert _stopping_joint(10, stop=None) == _stopping_joint(0, stop=None)
+    assert _stopping_joint(0, stop=None)[-1][1] is JointMode.FREE
+
+
 def test_isolation_settings_are_validated() -> None:
     with pytest.raises(DetectionConfigError, match="free_scale"):
         IsolationSettings(free_scale=0.9, healthy_scale=0.5)
@@ -478,8 +513,10 @@ def test_isolation_settings_are_validated() -> None:
         IsolationSettings(confirm_ticks=0)
     with pytest.raises(DetectionConfigError, match="unheld_ticks"):
         IsolationSettings(unheld_ticks=10)  # not below the lock window
-    with pytest.raises(DetectionConfigError, match="lock_ticks < history"):
+    with pytest.raises(DetectionConfigError, match=r"lock_ticks \+ lock_wait < history"):
         IsolationSettings(history=10)
+    with pytest.raises(DetectionConfigError, match="lock_wait=95"):
+        IsolationSettings(lock_wait=95)
     with pytest.raises(DetectionConfigError, match="K_O dt"):
         MomentumObserver(robot(ROBOT), gain=1500.0, dt=0.002)
 

@@ -30,6 +30,10 @@ is asked of it) and then resolved:
   ``lock_ticks`` ticks, all after the onset (the drift: the mean of the newest three samples
   against the mean of the oldest three, which averages encoder noise; a brake stops the joint
   within a physics step, a free or degraded joint under an unbalanced torque moves);
+  the onset is found to a few ticks, and one found before the brake engaged puts the joint's
+  last motion into the window: a joint that has stopped (its newest three samples, and the
+  last encoder difference, still) but was still for only part of the window is waited for, up
+  to ``lock_wait`` ticks more, until the window holds only its stillness;
 * as soon as it is seen moving after the onset (a drift of more than ``move_span`` rad over
   those ticks, or a last encoder difference faster than ``move_speed`` rad/s), or after
   ``lock_ticks`` ticks if it is not locked: **free** when ŝ < ``free_scale``, **degraded**
@@ -142,6 +146,7 @@ class IsolationSettings:
     scale_step: float = 0.02
     lock_span: float = 1.5e-4
     lock_ticks: int = 10
+    lock_wait: int = 10
     unheld_ticks: int = 0
     move_span: float = 1e-3
     move_speed: float = 0.1
@@ -171,13 +176,14 @@ class IsolationSettings:
                 "confirm_ticks and lock_ticks must be ≥ 1 and history ≥ 2 ticks, got "
                 f"{self.confirm_ticks}, {self.lock_ticks}, {self.history}"
             )
-        if self.history <= self.lock_ticks or not (
+        if self.history <= self.lock_ticks + self.lock_wait or not (
             self.unheld_ticks == 0
             or (isinstance(self.unheld_ticks, int) and self.unheld_ticks < self.lock_ticks)
         ):
             raise DetectionConfigError(
-                f"need lock_ticks < history and unheld_ticks 0 or an int below lock_ticks, got "
-                f"lock_ticks={self.lock_ticks}, history={self.history}, "
+                f"need lock_ticks + lock_wait < history and unheld_ticks 0 or an int below "
+                f"lock_ticks, got lock_ticks={self.lock_ticks}, lock_wait={self.lock_wait}, "
+                f"history={self.history}, "
                 f"unheld_ticks={self.unheld_ticks!r}"
             )
         if not 0.0 < self.onset_fraction < 1.0:
@@ -202,6 +208,16 @@ torque instead and announce its release as a fault. A still joint whose sensor r
 torque is announced free after 3 ticks (``unheld_ticks``, chosen on the `tuning` campaign:
 results/tuning/isolation_torque) instead of at the end of the lock window. The other settings
 are the observer's."""
+
+
+def stillness(qs: Array, span: float) -> tuple[float, int]:
+    """Of a joint's positions ``qs`` (rad, newest first): the drift, |mean of the newest three −
+    mean of the oldest three| (fewer in short windows; the means average encoder noise), and the
+    still run, the number of newest samples within ``span`` (rad) of the newest three's mean."""
+    m = max(1, min(3, len(qs) // 3))
+    ref = float(qs[:m].mean())
+    off = np.abs(qs - ref) >= span
+    return abs(ref - float(qs[-m:].mean())), int(np.argmax(off)) if off.any() else len(qs)
 
 
 class FaultIsolator:
@@ -460,17 +476,17 @@ class FaultIsolator:
             self.false_detections += 1
             self._set(j, JointMode.HEALTHY)
 
-    def _window(self, j: int) -> tuple[int, list[int], float, float]:
+    def _window(self, j: int) -> tuple[int, list[int], float, float, bool]:
         """Ticks since joint j's onset, the rows of the newest min(since, ``lock_ticks``), the
-        drift over them (newest three samples against the oldest three) and the last speed."""
+        drift over them, the last speed, whether it stopped within them (:func:`stillness`)."""
         s = self.settings
         n_h = s.history
         since = min(self._n - int(self._onset[j]) - 1, n_h - 1)
         recent = [(self._n - 1 - i) % n_h for i in range(max(2, min(since, s.lock_ticks)))]
         qs = self._q_hist[recent, j]  # newest first
-        m = max(1, min(3, len(qs) // 3))
-        drift = abs(float(qs[:m].mean() - qs[-m:].mean()))
-        return since, recent, drift, abs(float(qs[0] - qs[1])) / self.dt
+        drift, run = stillness(qs, s.lock_span)
+        speed = abs(float(qs[0] - qs[1])) / self.dt
+        return since, recent, drift, speed, 3 <= run < len(qs) and speed <= s.move_speed
 
     def _follow(self, j: int, e: float, tau_prev: float, qd: float) -> None:
         s = self.settings
@@ -482,10 +498,13 @@ class FaultIsolator:
         if mode is JointMode.PENDING:
             if self._n - int(self._onset[j]) - 1 < 2:  # ticks after the onset
                 return
-            since, recent, drift, speed = self._window(j)
-            if drift <= s.move_span and speed <= s.move_speed and since < s.lock_ticks:
-                # still, within the lock window: wait, unless the sensor reads no held torque
-                # for unheld_ticks ticks and ŝ says free (then free now, resolved again later)
+            since, recent, drift, speed, stopped = self._window(j)
+            if (drift <= s.move_span and speed <= s.move_speed and since < s.lock_ticks) or (
+                s.lock_wait and stopped and since < s.lock_ticks + s.lock_wait
+            ):
+                # still within the lock window, or stopped within it: wait, unless the sensor
+                # reads no held torque for unheld_ticks ticks and ŝ says free (then free now,
+                # resolved again later)
                 n = s.unheld_ticks
                 if self.torque_sensing and 0 < n <= since and not self._holds_torque(j, recent):
                     sh = fit.scale(self._min_excitation(j)) if fit is not None else None
@@ -507,7 +526,7 @@ class FaultIsolator:
                 self._set(j, JointMode.DEGRADED, sh)
             return
         if j in self._provisional:  # free before the lock window ended: resolved as if pending
-            since, recent, drift, speed = self._window(j)
+            since, recent, drift, speed, _ = self._window(j)
             if since >= s.lock_ticks:
                 self._provisional.discard(j)
                 self._settle(j, fit, since, recent, drift, speed)
