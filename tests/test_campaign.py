@@ -471,6 +471,50 @@ def test_observer_campaign_records_decisions_and_is_summarised(tmp_path: Path) -
         run_campaign(TINY, observer, **quiet)  # type: ignore[arg-type]
 
 
+def test_degraded_scale_is_judged_after_the_failure_and_after_observability() -> None:
+    """A degraded elbow (s = 0.3) from 1 s that is asked for torque only from 1.5 s: 200 ms
+    after the failure it is still believed healthy (error 0.7); 200 ms after it became
+    observable it is announced at 0.32 (error 0.02). A failure whose window ends before that
+    second check has only the first."""
+    from ftc_opt.app.campaign.detection import detection_summary, failure_events
+
+    def record(duration: float) -> dict[str, object]:
+        return {
+            "robot": "humanoid_arm",
+            "method": "hqp_gfs",
+            "scenario": {
+                "duration": duration,
+                "failures": [
+                    {
+                        "joint": "elbow_pitch",
+                        "mode": "degraded",
+                        "scale": 0.3,
+                        "t_fail": 1.0,
+                        "t_recover": None,
+                    }
+                ],
+            },
+            "outcome": {
+                "halt": None,
+                "detection": [
+                    {"t": 1.52, "joint": "elbow_pitch", "mode": "pending", "scale": 1.0},
+                    {"t": 1.53, "joint": "elbow_pitch", "mode": "degraded", "scale": 0.32},
+                ],
+                "lost_torque": [{"max": 5.0, "t_observable": 1.5, "source": "command"}],
+            },
+        }
+
+    (ev,) = failure_events(record(3.0))
+    assert ev["scale_error"] == pytest.approx(0.7)
+    assert ev["observable_scale_error"] == pytest.approx(0.02)
+    (short,) = failure_events(record(1.6))
+    assert short["scale_error"] == pytest.approx(0.7) and "observable_scale_error" not in short
+    entry = detection_summary([record(3.0), record(1.6)])["robots"]["humanoid_arm"]["degraded"]
+    assert entry["scale_error"]["n"] == 2 and entry["scale_error"]["within_tolerance"] == 0.0
+    assert entry["observable"]["scale_error"]["n"] == 1
+    assert entry["observable"]["scale_error"]["within_tolerance"] == 1.0
+
+
 def test_lost_torque_is_what_the_model_does_not_explain() -> None:
     """A locked joint's actuator applies nothing and its brake λ holds: the observer sees
     λ − Γ (Γ the clipped command); a free joint's −Γ. Through the observer's lag K_O Δt = 0.2 a

@@ -7,7 +7,9 @@ is the halt when there is one), from the isolator's decisions on joint j in that
 * isolation delay: first decision on j of the true mode − t_fail;
 * isolated: j's announced mode at the end of the window is the true mode (and it was reached);
 * degraded: the scale error |ŝ − s| of the scale announced 200 ms after t_fail (ŝ = 0 if the
-  joint is then announced free or locked, 1 if healthy), and whether it is within 0.1.
+  joint is then announced free or locked, 1 if healthy), and whether it is within 0.1; for an
+  observable failure (below) also 200 ms after it became observable (a fraction of a torque
+  that was never asked for cannot be told sooner), when that is still within its window.
 
 Observable failures. A free or degraded actuator that was never asked for much torque while it
 was failed leaves no trace in any residual (nor much in the motion), nor does a brake that never
@@ -57,6 +59,21 @@ def _announced(decisions: list[dict[str, Any]], joint: str, t: float) -> dict[st
     return last
 
 
+def _scale_error(
+    decisions: list[dict[str, Any]], failure: dict[str, Any], t_check: float, t_end: float
+) -> float | None:
+    """|ŝ − s| of the scale announced for a degraded ``failure`` at ``t_check`` (ŝ = 0 if the
+    joint is then announced free or locked, 1 if healthy); None if ``t_check`` is after
+    ``t_end``, the end of the failure's window."""
+    if t_check > t_end:
+        return None
+    d = _announced(decisions, failure["joint"], t_check)
+    mode = "healthy" if d is None else d["mode"]
+    est = {"degraded": None, "healthy": 1.0}.get(mode, 0.0)
+    s_hat = float(d["scale"]) if est is None and d is not None else est
+    return abs(float(s_hat or 0.0) - float(failure["scale"]))
+
+
 def failure_events(rec: dict[str, Any]) -> list[dict[str, Any]]:
     """One record per failure of the episode, with its detection figures (module docstring)."""
     decisions = rec["outcome"].get("detection")
@@ -98,13 +115,11 @@ def failure_events(rec: dict[str, Any]) -> list[dict[str, Any]]:
             else 1e3 * max(0.0, iso - max(t0, t_obs))
         )
         if f["mode"] == "degraded":
-            t_check = t0 + SCALE_CHECK_S
-            if t_check <= t1:
-                d = _announced(decisions, f["joint"], t_check)
-                mode = "healthy" if d is None else d["mode"]
-                est = {"degraded": None, "healthy": 1.0}.get(mode, 0.0)
-                s_hat = float(d["scale"]) if est is None and d is not None else est
-                ev["scale_error"] = abs(float(s_hat or 0.0) - float(f["scale"]))
+            for key, t_from in (("scale_error", t0), ("observable_scale_error", t_obs)):
+                if key == "scale_error" or ev["observable"]:
+                    err = _scale_error(decisions, f, max(t0, t_from or t0) + SCALE_CHECK_S, t1)
+                    if err is not None:
+                        ev[key] = err
         out.append(ev)
     return out
 
@@ -153,10 +168,19 @@ def _stats(xs: list[float]) -> dict[str, float | None]:
     }
 
 
+def _scale_stats(errs: list[float]) -> dict[str, Any]:
+    return {
+        **_stats(errs),
+        "n": len(errs),
+        "within_tolerance": sum(x <= SCALE_TOLERANCE for x in errs) / len(errs) if errs else None,
+    }
+
+
 def detection_summary(records: list[dict[str, Any]]) -> dict[str, Any]:
     """``robots.<robot>.<mode>`` (pooled over methods) and ``methods.<method>.<robot>.<mode>``
     with n, isolation_rate, detection_rate, delay_ms (isolation delay of the isolated
-    failures: median, p95, max), detection_ms and, for degraded, scale_error; top-level
+    failures: median, p95, max), detection_ms and, for degraded, scale_error (also under
+    ``observable``, judged 200 ms after observability); top-level
     false_alarms, wrong_joint and healthy_seconds."""
     groups: dict[tuple[str, ...], list[dict[str, Any]]] = defaultdict(list)
     n_false = n_wrong = 0
@@ -197,15 +221,13 @@ def detection_summary(records: list[dict[str, Any]]) -> dict[str, Any]:
                 [e["observable_isolation_ms"] for e in obs if e["isolated"]]
             ),
         }
-        errs = [e["scale_error"] for e in evs if "scale_error" in e]
         if key[-1] == "degraded":
-            entry["scale_error"] = {
-                **_stats(errs),
-                "n": len(errs),
-                "within_tolerance": (
-                    sum(x <= SCALE_TOLERANCE for x in errs) / len(errs) if errs else None
-                ),
-            }
+            entry["scale_error"] = _scale_stats(
+                [e["scale_error"] for e in evs if "scale_error" in e]
+            )
+            entry["observable"]["scale_error"] = _scale_stats(
+                [e["observable_scale_error"] for e in obs if "observable_scale_error" in e]
+            )
         node = out[key[0]]
         for part in key[1:-1]:
             node = node.setdefault(part, {})
@@ -239,7 +261,7 @@ def detection_markdown(summary: dict[str, Any]) -> str:
         "| robot | mode | failures | isolated | isolation delay median / p95 / max (ms) "
         "| detection delay median / p95 / max (ms) | observable: failures, isolated, "
         "delay median / p95 from the failure, from observability (ms) "
-        "| scale within 0.1 at 200 ms |",
+        "| scale within 0.1 at 200 ms: after the failure; observable, after observability |",
         "|---|---|---|---|---|---|---|---|",
     ]
 
@@ -248,13 +270,16 @@ def detection_markdown(summary: dict[str, Any]) -> str:
 
     for robot, modes in summary["robots"].items():
         for mode, e in modes.items():
-            sc = e.get("scale_error")
-            scale = (
+            ob = e["observable"]
+            scale = "; ".join(
                 "–"
                 if sc is None or sc["within_tolerance"] is None
-                else f"{100 * sc['within_tolerance']:.0f} % (median error {sc['median']:.3f})"
+                else f"{100 * sc['within_tolerance']:.0f} % of {sc['n']} (median error "
+                f"{sc['median']:.3f})"
+                for sc in (e.get("scale_error"), ob.get("scale_error"))
             )
-            ob = e["observable"]
+            if "scale_error" not in e:
+                scale = "–"
             ob_rate = "–" if ob["isolation_rate"] is None else f"{100 * ob['isolation_rate']:.1f} %"
             ob_ms = ", ".join(
                 " / ".join(
