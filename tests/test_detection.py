@@ -83,6 +83,48 @@ def test_observer_recovers_a_known_external_torque() -> None:
     assert R[i, 3] == pytest.approx(2.0 * (1 - np.exp(-1.0)), abs=0.2)
 
 
+def test_observer_restart_drops_the_torque_that_ended() -> None:
+    """A known torque on one joint from 0.1 to 0.3 s, two observers on the same data, one of
+    them restarted at 0 on that joint at 0.3 s: its residual there stays at the true τ_f = 0,
+    while the other's decays at K_O (2 e^{−0.5} N m 10 ms later); the other joints are the
+    same to the bit."""
+    r = robot(ROBOT)
+    m = copy.copy(r.mj_model)
+    d = mujoco.MjData(m)
+    q0 = r.home.copy()
+    d.qpos[:] = q0
+    plain, restarted = (MomentumObserver(r, gain=50.0, dt=0.002) for _ in range(2))
+    st = RobotState(r)
+    tau_ext = np.zeros(r.nq)
+    tau_ext[3] = 2.0
+    tau = np.zeros(r.nq)
+    after: list[tuple[float, np.ndarray, np.ndarray]] = []
+    n_sub = round(0.002 / m.opt.timestep)
+    for i in range(200):
+        t = i * 0.002
+        st.update(d.qpos.copy(), d.qvel.copy())
+        plain.update(st.q, st.qd, st.A, st.g, tau)
+        restarted.update(st.q, st.qd, st.A, st.g, tau)
+        if i == 150:
+            assert restarted.r[3] == pytest.approx(2.0, abs=0.1)
+            restarted.restart(3, 0.0)
+            assert restarted.r[3] == 0.0
+        if i > 150:
+            after.append((t, plain.r.copy(), restarted.r.copy()))
+        tau = st.g + st.A @ (50.0 * (q0 - st.q) - 15.0 * st.qd)
+        d.ctrl[:] = tau
+        d.qfrc_applied[:] = tau_ext if 0.1 - 1e-9 <= t < 0.3 - 1e-9 else 0.0
+        for _ in range(n_sub):
+            mujoco.mj_step(m, d)
+    T = np.array([a[0] for a in after])
+    P = np.array([a[1] for a in after])
+    R = np.array([a[2] for a in after])
+    assert np.abs(R[:, 3]).max() < 0.06
+    i = int(np.argmin(np.abs(T - 0.31)))
+    assert P[i, 3] == pytest.approx(2.0 * np.exp(-0.5), abs=0.15)
+    np.testing.assert_array_equal(np.delete(P, 3, axis=1), np.delete(R, 3, axis=1))
+
+
 def test_encoder_velocity_is_the_filtered_difference() -> None:
     s = EncoderSensor(SensorModel(q_quantum=0.0, velocity_cutoff=50.0, dt=0.002))
     s.reset()
@@ -504,6 +546,33 @@ def test_a_joint_stopped_after_an_early_onset_is_locked() -> None:
     assert waited[-1][0] >= 102 + 10 - 1  # its last move at tick 102: a window of stillness
     assert _stopping_joint(10, stop=None) == _stopping_joint(0, stop=None)
     assert _stopping_joint(0, stop=None)[-1][1] is JointMode.FREE
+
+
+def test_a_recovered_joint_restarts_its_residual_at_its_baseline() -> None:
+    """A locked joint announced healthy again: the isolator's filter restarts at the joint's
+    baseline and the observer is asked to restart there too; not with ``restart_on_recovery``
+    off, nor for a joint that was never failed."""
+    from ftc_opt.detection import FaultIsolator
+
+    r = robot(ROBOT)
+    k, dt = r.nq, 0.002
+    for on in (True, False):
+        iso = FaultIsolator(r, IsolationSettings(restart_on_recovery=on), dt=dt)
+        res = np.full(k, 0.3)  # a steady model-error residual: the baseline follows it
+        for i in range(800):
+            iso.update(i * dt, r.home, np.zeros(k), res, np.zeros(k), np.zeros(k))
+        assert iso.baseline[2] == pytest.approx(0.3, abs=0.01)
+        iso._set(2, JointMode.HEALTHY)  # never failed
+        iso._set(2, JointMode.LOCKED)
+        iso.residual[2] = 5.0  # what the brake held
+        for st in iso._stages:
+            st[2] = 5.0
+        iso._set(2, JointMode.HEALTHY)
+        if on:
+            assert iso.restarts == [(2, iso.baseline[2])]
+            assert iso.residual[2] == iso.baseline[2]
+        else:
+            assert iso.restarts == [] and iso.residual[2] == 5.0
 
 
 def test_isolation_settings_are_validated() -> None:

@@ -95,6 +95,9 @@ class ObservedController(Controller):
         if obs is not None:
             obs.update(st.q, st.qd, st.A, st.g, self._tau_prev)
             est = self.isolator.update(t, st.q, st.qd, obs.r, obs.tau_filtered, self._tau_prev)
+            for joint, value in self.isolator.restarts:
+                obs.restart(joint, value)
+            self.isolator.restarts.clear()
         else:
             if st.tau_measured is None:
                 raise DetectionConfigError(

@@ -62,7 +62,12 @@ which a failed actuator does not deliver, so it costs nothing while the joint is
 response, fitted as above with forgetting over ``recovery_time``, gives ŝ ≈ 0 while failed and
 ≈ 1 once the actuator is back: healthy again after ``recovery_ticks`` ticks in a row with
 ŝ > ``recovery_scale``. A locked joint that moves again (released brake)
-is healthy again at once.
+is healthy again at once. With ``restart_on_recovery``, a joint announced healthy again after a
+failure has its residual restarted at its baseline, the isolator's filter and the observer's
+own recursion alike (:meth:`~.observer.MomentumObserver.restart`, which the
+:class:`~.controller.ObservedController` calls for :attr:`FaultIsolator.restarts`): the torque
+the brake held, or the failed actuator did not deliver, would otherwise decay through the
+observer's lag (1/K_O) and be detected again as a new fault.
 
 Torque sensors. With joint torque sensors, the isolator reads the mismatch m = τ̃ − τ between the
 measured torque and the command of the period that just ended instead of the residual: (s − 1) τ
@@ -157,6 +162,7 @@ class IsolationSettings:
     recovery_scale: float = 0.6
     recovery_ticks: int = 10
     recovery_grace: float = 0.0
+    restart_on_recovery: bool = True
     history: int = 100
 
     def __post_init__(self) -> None:
@@ -208,6 +214,12 @@ torque instead and announce its release as a fault. A still joint whose sensor r
 torque is announced free after 3 ticks (``unheld_ticks``, chosen on the `tuning` campaign:
 results/tuning/isolation_torque) instead of at the end of the lock window. The other settings
 are the observer's."""
+
+
+def holds_torque(readings: Array, theta0: float) -> bool:
+    """Whether joint torque sensor ``readings`` (N m) show a held torque: their mean above
+    θ₀/√n over n readings (module docstring, "Torque sensors")."""
+    return bool(abs(float(readings.mean())) > theta0 / math.sqrt(len(readings)))
 
 
 def stillness(qs: Array, span: float) -> tuple[float, int]:
@@ -262,13 +274,12 @@ class FaultIsolator:
         self.modes = [JointMode.HEALTHY] * k
         self._healthy = np.ones(k, dtype=bool)  # modes[j] is HEALTHY, as an array
         self._probe_out = np.zeros(k)
-        self.scales = np.ones(k)
         self.decisions: list[Decision] = []
+        self.restarts: list[tuple[int, float]] = []  # (joint, value) for the observer
         self.false_detections = 0
         self.baseline = np.zeros(k)
         self.residual = np.zeros(k)
-        self._stages = [np.zeros(k) for _ in range(self.settings.residual_stages)]
-        """r̄: the observer's residual through the residual filter (N m)."""
+        self._stages = [np.zeros(k) for _ in range(self.settings.residual_stages)]  # r̄ (N m)
         self.threshold = self._theta0.copy()
         self._count = np.zeros(k, dtype=int)
         self._recovering = np.zeros(k, dtype=int)
@@ -340,11 +351,16 @@ class FaultIsolator:
             self._fits.pop(j, None)
             self._probe_fits.pop(j, None)
             self._count[j] = 0
+            restart = None
             if self.torque_sensing:  # the mismatch has no memory: neither has its filter
-                newest = self._r_hist[(self._n - 1) % self.settings.history, j]
+                restart = self._r_hist[(self._n - 1) % self.settings.history, j]
+            elif recovered and self.settings.restart_on_recovery:
+                restart = self.baseline[j]  # the observer's residual restarts there too
+                self.restarts.append((j, float(restart)))
+            if restart is not None:
                 for st in self._stages:
-                    st[j] = newest
-                self.residual[j] = newest
+                    st[j] = restart
+                self.residual[j] = restart
         self.decisions.append(Decision(self._t, j, mode, float(scale)))
         self._announce()
 
@@ -412,8 +428,7 @@ class FaultIsolator:
 
     def _chain_response(self) -> ChainResponse:
         """The residual chain's impulse response over the history (built on first use)."""
-        if self._response is None:
-            self._response = ChainResponse(self._chain_args(), self.settings.history)
+        self._response = self._response or ChainResponse(self._chain_args(), self.settings.history)
         return self._response
 
     def _detect(self, j: int) -> None:
@@ -440,12 +455,9 @@ class FaultIsolator:
 
     def _holds_torque(self, j: int, rows: list[int]) -> bool:
         """Whether something holds joint j: always without torque sensors (no evidence either
-        way); with them, whether the mean reading τ̃ = m + τ over the n ``rows`` exceeds θ₀/√n
-        (module docstring, "Torque sensors")."""
-        if not self.torque_sensing:
-            return True
-        held = self._r_hist[rows, j] + self._tau_hist[rows, j]
-        return bool(abs(float(held.mean())) > float(self._theta0[j]) / math.sqrt(len(rows)))
+        way); with them :func:`holds_torque` of the readings τ̃ = m + τ over ``rows``."""
+        readings = self._r_hist[rows, j] + self._tau_hist[rows, j]
+        return not self.torque_sensing or holds_torque(readings, float(self._theta0[j]))
 
     def _min_excitation(self, j: int) -> float:
         return float(self._theta0[j] ** 2) * 4.0

@@ -83,6 +83,7 @@ class MomentumObserver:
         self.tau_filtered = np.zeros(k)
         """The commanded torque through the residual's own low-pass (N m)."""
         self._p0 = np.zeros(k)
+        self._p = np.zeros(k)  # the momentum at the last update
         self._integral = np.zeros(k)
         self._flow = np.zeros(k)  # Cᵀ q̇ − g − D q̇ at the previous tick
         self._u_prev = np.zeros(k)  # integrand of the tick before (differenced velocity)
@@ -99,11 +100,19 @@ class MomentumObserver:
         self._started = False
         self._primed = False
 
+    def restart(self, joint: int, value: float = 0.0) -> None:
+        """Restart joint ``joint``'s residual at ``value`` (N m) from the last update on, as if
+        the observer had been started then with that residual: the torque it was tracking there
+        (a released brake's, a recovered actuator's) is dropped instead of decaying at K_O. Each
+        component of r has its own recursion, so the other joints are untouched."""
+        self._integral[joint] = self._p[joint] - self._p0[joint] - value / self.gain
+        self.r[joint] = value
+
     def update(self, q: Array, qd: Array, A: Array, g: Array, tau_prev: Array) -> Array:
         """Advance one control period to the state (q, q̇) (rad, rad/s) with inertia A and
         gravity torque g at it; ``tau_prev`` is the torque commanded over the period that just
         ended (N m, after the ±τ_max clip). Returns r (owned by the observer)."""
-        p = A @ qd
+        p = self._p = A @ qd
         if not self._started:
             self._p0[:] = p
             self._started = True
