@@ -490,7 +490,7 @@ class FaultIsolator:
 
     def _window(self, j: int) -> tuple[int, list[int], float, float, bool]:
         """Ticks since joint j's onset, the rows of the newest min(since, ``lock_ticks``), the
-        drift over them, the last speed, whether it stopped within them (:func:`stillness`)."""
+        drift over them, the last speed, whether it stopped within them and is waited for."""
         s = self.settings
         n_h = s.history
         since = min(self._n - int(self._onset[j]) - 1, n_h - 1)
@@ -498,7 +498,8 @@ class FaultIsolator:
         qs = self._q_hist[recent, j]  # newest first
         drift, run = stillness(qs, s.lock_span)
         speed = abs(float(qs[0] - qs[1])) / self.dt
-        return since, recent, drift, speed, 3 <= run < len(qs) and speed <= s.move_speed
+        stopping = s.lock_wait > 0 and 3 <= run < len(qs) and speed <= s.move_speed
+        return since, recent, drift, speed, stopping and since < s.lock_ticks + s.lock_wait
 
     def _follow(self, j: int, e: float, tau_prev: float, qd: float) -> None:
         s = self.settings
@@ -510,9 +511,9 @@ class FaultIsolator:
         if mode is JointMode.PENDING:
             if self._n - int(self._onset[j]) - 1 < 2:  # ticks after the onset
                 return
-            since, recent, drift, speed, stopped = self._window(j)
-            if (drift <= s.move_span and speed <= s.move_speed and since < s.lock_ticks) or (
-                s.lock_wait and stopped and since < s.lock_ticks + s.lock_wait
+            since, recent, drift, speed, stopping = self._window(j)
+            if stopping or (
+                drift <= s.move_span and speed <= s.move_speed and since < s.lock_ticks
             ):
                 # still within the lock window, or stopped within it: wait, unless the sensor
                 # reads no held torque for unheld_ticks ticks and ŝ says free (then free now,
@@ -538,8 +539,8 @@ class FaultIsolator:
                 self._set(j, JointMode.DEGRADED, sh)
             return
         if j in self._provisional:  # free before the lock window ended: resolved as if pending
-            since, recent, drift, speed, _ = self._window(j)
-            if since >= s.lock_ticks:
+            since, recent, drift, speed, stopping = self._window(j)
+            if since >= s.lock_ticks and not stopping:
                 self._provisional.discard(j)
                 self._settle(j, fit, since, recent, drift, speed)
                 if self.modes[j] is not JointMode.FREE:
