@@ -575,6 +575,28 @@ def test_a_recovered_joint_restarts_its_residual_at_its_baseline() -> None:
             assert iso.restarts == [] and iso.residual[2] == 5.0
 
 
+def test_held_torque_is_what_the_actuator_does_not_explain() -> None:
+    """Ten readings of a still joint under a probe that flips after seven ticks (±2.6 N m),
+    noise θ₀/3 = 0.05 N m: a degraded actuator (a = 0.2) friction keeps still reads a τ, whose
+    mean alone (0.21 N m) is far above θ₀/√n, but nothing is held; a brake's 0.3 N m is held
+    whatever is commanded; with a steady command the mean decides."""
+    from ftc_opt.detection.isolation import holds_torque
+
+    theta0 = 0.15
+    rng = np.random.default_rng(3)
+    noise = rng.normal(0.0, theta0 / 3, 10)
+    probe = np.array([2.6] * 7 + [-2.6] * 3)
+    degraded = 0.2 * probe + noise
+    assert abs(degraded.mean()) > 4 * theta0 / np.sqrt(10)
+    assert not holds_torque(degraded, probe, theta0)
+    assert holds_torque(0.3 + noise, probe, theta0)
+    assert not holds_torque(noise, probe, theta0)
+    steady = np.full(10, 2.6)
+    assert holds_torque(0.3 + noise, steady, theta0)
+    assert holds_torque(0.2 * steady + noise, steady, theta0)  # a steady command: not told
+    assert not holds_torque(noise, steady, theta0)
+
+
 def test_isolation_settings_are_validated() -> None:
     with pytest.raises(DetectionConfigError, match="free_scale"):
         IsolationSettings(free_scale=0.9, healthy_scale=0.5)

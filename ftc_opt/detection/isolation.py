@@ -78,9 +78,15 @@ locked only if the sensor reads a held torque there: the mean reading τ̃ = m +
 ticks of the window above θ₀/√n, three standard errors of the mean of a noise of θ₀/3 per
 reading (θ₀ is set at about three times the sensor noise), so that a free joint that its
 gearbox's friction or its posture keeps still, which reads noise only, is not taken for locked,
-and a brake is, however little it holds, once that is above the noise of the mean. And a joint
-announced healthy restarts its residual filter from the newest mismatch (the torque a brake held
-before its release is not left to decay through the filter and be detected again).
+and a brake is, however little it holds, once that is above the noise of the mean. The held
+torque is what the joint's own actuator does not explain: when the command varies over the
+window (the probe's square wave on a pending joint), the readings are fitted as τ̃ = a τ + c and
+the held torque is ĉ, judged against its own standard error, three times (θ₀/3) √(1/n + τ̄²/S)
+with S = Σ (τ − τ̄)²; a degraded actuator that friction keeps still reads a τ (a the scale,
+c = 0) and a brake reads c whatever is commanded (a locked joint's actuator applies nothing).
+With a command too steady for the fit (that error above twice the mean's) the mean is used. And
+a joint announced healthy restarts its residual filter from the newest mismatch (the torque a
+brake held before its release is not left to decay through the filter and be detected again).
 
 Optionally, no joint is detected for ``recovery_grace`` s after a recovery: the residual still
 carries the torque the failed actuator or the brake did not deliver, decaying through the
@@ -216,10 +222,21 @@ results/tuning/isolation_torque) instead of at the end of the lock window. The o
 are the observer's."""
 
 
-def holds_torque(readings: Array, theta0: float) -> bool:
-    """Whether joint torque sensor ``readings`` (N m) show a held torque: their mean above
-    θ₀/√n over n readings (module docstring, "Torque sensors")."""
-    return bool(abs(float(readings.mean())) > theta0 / math.sqrt(len(readings)))
+def holds_torque(readings: Array, commands: Array, theta0: float) -> bool:
+    """Whether joint torque sensor ``readings`` τ̃ (N m) over n ticks show a torque that the
+    ``commands`` τ (N m) the actuator was given do not explain, at three standard errors of a
+    reading noise θ₀/3: ĉ of the fit τ̃ = a τ + c, or the mean of τ̃ when the commands are too
+    steady to fit (module docstring, "Torque sensors")."""
+    n = len(readings)
+    mean_tau = float(commands.mean())
+    dev = commands - mean_tau
+    spread = float(dev @ dev)
+    held = float(readings.mean())
+    se2 = 1.0 / n  # squared standard error of ĉ in units of the reading noise
+    if spread > 0.0 and mean_tau * mean_tau / spread <= 3.0 / n:
+        held -= float(dev @ readings) / spread * mean_tau
+        se2 += mean_tau * mean_tau / spread
+    return bool(abs(held) > theta0 * math.sqrt(se2))
 
 
 def stillness(qs: Array, span: float) -> tuple[float, int]:
@@ -250,9 +267,8 @@ class FaultIsolator:
         self.torque_sensing = bool(torque_sensing)
         if self.torque_sensing and (velocity_filter != 0.0 or differenced):
             raise DetectionConfigError(
-                "with torque_sensing the input is the torque-sensor mismatch, which has no "
-                f"velocity lag: velocity_filter must be 0 and differenced False, got "
-                f"{velocity_filter!r}, {differenced!r}"
+                "with torque_sensing (no velocity lag) velocity_filter must be 0 and differenced "
+                f"False, got {velocity_filter!r}, {differenced!r}"
             )
         self.velocity_filter = float(velocity_filter)
         self.differenced = bool(differenced)
@@ -455,9 +471,10 @@ class FaultIsolator:
 
     def _holds_torque(self, j: int, rows: list[int]) -> bool:
         """Whether something holds joint j: always without torque sensors (no evidence either
-        way); with them :func:`holds_torque` of the readings τ̃ = m + τ over ``rows``."""
-        readings = self._r_hist[rows, j] + self._tau_hist[rows, j]
-        return not self.torque_sensing or holds_torque(readings, float(self._theta0[j]))
+        way); with them :func:`holds_torque` of the readings τ̃ = m + τ and commands over rows."""
+        tau = self._tau_hist[rows, j]
+        readings = self._r_hist[rows, j] + tau
+        return not self.torque_sensing or holds_torque(readings, tau, float(self._theta0[j]))
 
     def _min_excitation(self, j: int) -> float:
         return float(self._theta0[j] ** 2) * 4.0
