@@ -168,7 +168,7 @@ class IsolationSettings:
     recovery_scale: float = 0.6
     recovery_ticks: int = 10
     recovery_grace: float = 0.0
-    restart_on_recovery: bool = True
+    restart_on_recovery: bool = False
     history: int = 100
 
     def __post_init__(self) -> None:
