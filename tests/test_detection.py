@@ -579,7 +579,8 @@ def test_held_torque_is_what_the_actuator_does_not_explain() -> None:
     """Ten readings of a still joint under a probe that flips after seven ticks (±2.6 N m),
     noise θ₀/3 = 0.05 N m: a degraded actuator (a = 0.2) friction keeps still reads a τ, whose
     mean alone (0.21 N m) is far above θ₀/√n, but nothing is held; a brake's 0.3 N m is held
-    whatever is commanded; with a steady command the mean decides."""
+    whatever is commanded, and so is a brake's stopping impulse, which no line fits; with a
+    steady command the mean decides."""
     from ftc_opt.detection.isolation import holds_torque
 
     theta0 = 0.15
@@ -591,6 +592,9 @@ def test_held_torque_is_what_the_actuator_does_not_explain() -> None:
     assert not holds_torque(degraded, probe, theta0)
     assert holds_torque(0.3 + noise, probe, theta0)
     assert not holds_torque(noise, probe, theta0)
+    stop = noise.copy()
+    stop[-1] += 1.0  # the oldest tick: the impulse of a brake stopping the joint, then nothing
+    assert holds_torque(stop, probe, theta0)  # no line fits it: the mean decides
     steady = np.full(10, 2.6)
     assert holds_torque(0.3 + noise, steady, theta0)
     assert holds_torque(0.2 * steady + noise, steady, theta0)  # a steady command: not told

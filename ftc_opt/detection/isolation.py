@@ -84,7 +84,9 @@ window (the probe's square wave on a pending joint), the readings are fitted as 
 the held torque is ĉ, judged against its own standard error, three times (θ₀/3) √(1/n + τ̄²/S)
 with S = Σ (τ − τ̄)²; a degraded actuator that friction keeps still reads a τ (a the scale,
 c = 0) and a brake reads c whatever is commanded (a locked joint's actuator applies nothing).
-With a command too steady for the fit (that error above twice the mean's) the mean is used. And
+With a command too steady for the fit (that error above twice the mean's), or readings the line
+does not fit to within twice their noise (the impulse of a brake stopping the joint, a held
+torque that changed within the window), the mean is used. And
 a joint announced healthy restarts its residual filter from the newest mismatch (the torque a
 brake held before its release is not left to decay through the filter and be detected again).
 
@@ -226,17 +228,20 @@ def holds_torque(readings: Array, commands: Array, theta0: float) -> bool:
     """Whether joint torque sensor ``readings`` τ̃ (N m) over n ticks show a torque that the
     ``commands`` τ (N m) the actuator was given do not explain, at three standard errors of a
     reading noise θ₀/3: ĉ of the fit τ̃ = a τ + c, or the mean of τ̃ when the commands are too
-    steady to fit (module docstring, "Torque sensors")."""
+    steady to fit or the line leaves more than twice that noise (a brake's stopping impulse, a
+    held torque that changed within the window) (module docstring, "Torque sensors")."""
     n = len(readings)
     mean_tau = float(commands.mean())
     dev = commands - mean_tau
     spread = float(dev @ dev)
     held = float(readings.mean())
-    se2 = 1.0 / n  # squared standard error of ĉ in units of the reading noise
-    if spread > 0.0 and mean_tau * mean_tau / spread <= 3.0 / n:
-        held -= float(dev @ readings) / spread * mean_tau
-        se2 += mean_tau * mean_tau / spread
-    return bool(abs(held) > theta0 * math.sqrt(se2))
+    if n > 2 and spread > 0.0 and mean_tau * mean_tau / spread <= 3.0 / n:
+        a = float(dev @ readings) / spread
+        c = held - a * mean_tau
+        res = readings - a * commands - c
+        if float(res @ res) <= (n - 2) * (2.0 * theta0 / 3.0) ** 2:  # the line fits the noise
+            return abs(c) > theta0 * math.sqrt(1.0 / n + mean_tau * mean_tau / spread)
+    return bool(abs(held) > theta0 / math.sqrt(n))
 
 
 def stillness(qs: Array, span: float) -> tuple[float, int]:
