@@ -460,6 +460,12 @@ def test_observer_campaign_records_decisions_and_is_summarised(tmp_path: Path) -
     assert all("detection" not in r["outcome"] for r in CampaignStore(oracle).records())
     write_summary(oracle, with_figures=False)
     write_summary(observer, with_figures=False)
+    # the committed lines are enough to rebuild the detection figures
+    from ftc_opt.app.campaign.detection import detection_summary, record_from_line
+
+    lines = [json.loads(x) for x in (observer / "episodes.jsonl").read_text().splitlines()]
+    rebuilt = detection_summary([record_from_line(x) for x in lines])
+    assert rebuilt == detection_summary(records)
     path = write_detection_summary(observer, tmp_path)
     assert path == tmp_path / "detection" / "tiny_observer.json"
     det = json.loads(path.read_text())

@@ -43,6 +43,21 @@ SCALE_TOLERANCE = 0.1
 """Largest scale error counted as a correct estimate."""
 
 
+def record_from_line(line: dict[str, Any]) -> dict[str, Any]:
+    """The parts of an episode record the detection figures read, from its line of a campaign's
+    ``episodes.jsonl`` (which is committed in place of the episode files)."""
+    return {
+        "robot": line["robot"],
+        "method": line["method"],
+        "scenario": {"failures": line["failures"], "duration": line["duration"]},
+        "outcome": {
+            "halt": line["halt"],
+            "detection": line["detection"],
+            "lost_torque": line.get("lost_torque"),
+        },
+    }
+
+
 def _end(rec: dict[str, Any]) -> float:
     halt = rec["outcome"].get("halt")
     return float(halt["t"]) if halt else float(rec["scenario"]["duration"])

@@ -476,9 +476,10 @@ def write_summary(campaign_dir: Path, with_figures: bool = True) -> dict[str, An
 
 
 def _detection_fields(rec: dict[str, Any]) -> dict[str, Any]:
-    """What an observer episode's line of episodes.jsonl adds: the isolator's decisions and the
-    failures and duration they are judged against (so the detection summary can be rebuilt from
-    the committed lines)."""
+    """What an observer episode's line of episodes.jsonl adds: the isolator's decisions, the
+    failures and duration they are judged against and the torque each failure left unexplained
+    (so the detection summary can be rebuilt from the committed lines:
+    :func:`~.detection.record_from_line`)."""
     if rec["outcome"].get("detection") is None:
         return {}
     sc = rec["scenario"]
@@ -486,6 +487,7 @@ def _detection_fields(rec: dict[str, Any]) -> dict[str, Any]:
         "detection": rec["outcome"]["detection"],
         "failures": sc["failures"],
         "duration": sc["duration"],
+        "lost_torque": rec["outcome"].get("lost_torque"),
     }
 
 
