@@ -513,22 +513,26 @@ def test_no_detection_in_the_grace_after_a_recovery() -> None:
     assert (1, JointMode.PENDING) in run(recover=True, start=62, grace=0.0)
 
 
-def _stopping_joint(lock_wait: int, stop: int | None) -> list[tuple[int, JointMode]]:
-    """Joint 3 moves at 0.2 rad/s from tick 60 and, when ``stop`` is given, stops dead at that
-    tick (a brake); a residual step of 20 N m on it from tick 100, three ticks before the stop,
-    as when a locked joint's onset is found a few ticks early. The decisions on it, by tick."""
+def _stopping_joint(
+    lock_wait: int, stop: int | None, speed: float = 0.2, lead: int = 3
+) -> list[tuple[int, JointMode]]:
+    """Joint 3 moves at ``speed`` rad/s from tick 60 and, when ``stop`` is given, stops dead at
+    that tick (a brake); a residual step of 20 N m on it from ``lead`` ticks before the stop (tick
+    100 without one), as when a locked joint's onset is found a few ticks early. The decisions on
+    it, by tick."""
     from ftc_opt.detection import FaultIsolator
 
     r = robot(ROBOT)
     k, dt = r.nq, 0.002
     iso = FaultIsolator(r, IsolationSettings(lock_wait=lock_wait), dt=dt)
     q, zeros = r.home.copy(), np.zeros(k)
-    for i in range(160):
+    start = 100 if stop is None else stop - lead
+    for i in range(180):
         qd, res = zeros.copy(), zeros.copy()
         if i >= 60 and (stop is None or i < stop):
-            q[3] += 0.2 * dt
-            qd[3] = 0.2
-        if i >= 100:
+            q[3] += speed * dt
+            qd[3] = speed
+        if i >= start:
             res[3] = 20.0
         iso.update(i * dt, q.copy(), qd, res, zeros, zeros)
     return [(round(d.t / dt), d.mode) for d in iso.decisions if d.joint == 3]
@@ -537,13 +541,18 @@ def _stopping_joint(lock_wait: int, stop: int | None) -> list[tuple[int, JointMo
 def test_a_joint_stopped_after_an_early_onset_is_locked() -> None:
     """The onset falls before the stop, so the first lock window still holds the joint's last
     motion: without ``lock_wait`` the stopped joint is taken for free, with it the window slides
-    on until it holds only the stillness, and the joint is locked. A joint that keeps moving is
-    announced free at the same tick either way."""
-    early = _stopping_joint(0, stop=103)
-    assert early[-1][1] is JointMode.FREE
-    waited = _stopping_joint(10, stop=103)
-    assert waited[0][1] is JointMode.PENDING and waited[-1][1] is JointMode.LOCKED
-    assert waited[-1][0] >= 102 + 10 - 1  # its last move at tick 102: a window of stillness
+    on until the lock test passes, within a window after the stop. The same for a slow joint
+    (under ``move_speed``) whose onset is found 6 ticks early, still for only a few ticks when
+    the first window ends. A joint that keeps moving is announced free at the same tick either
+    way."""
+    for speed, lead in ((0.2, 3), (0.09, 6)):
+        assert _stopping_joint(0, 103, speed, lead)[-1][1] is JointMode.FREE
+        waited = _stopping_joint(10, 103, speed, lead)
+        assert waited[0][1] is JointMode.PENDING and waited[-1][1] is JointMode.LOCKED
+        # the last move at tick 102: a whole window of stillness (10 ticks) ends at tick 111
+        assert waited[-1][0] == 102 + 10 - 1
+    # the slow joint's onset 9 ticks before the window's stillness: a wait of 2 is too short
+    assert _stopping_joint(2, 103, 0.09, 6)[-1][1] is JointMode.FREE
     assert _stopping_joint(10, stop=None) == _stopping_joint(0, stop=None)
     assert _stopping_joint(0, stop=None)[-1][1] is JointMode.FREE
 
@@ -595,10 +604,49 @@ def test_held_torque_is_what_the_actuator_does_not_explain() -> None:
     stop = noise.copy()
     stop[-1] += 1.0  # the oldest tick: the impulse of a brake stopping the joint, then nothing
     assert holds_torque(stop, probe, theta0)  # no line fits it: the mean decides
+    # A locked Panda joint 6 of the tuning campaign (readings and commands, newest first): the
+    # impulse of its stop at a command unlike the probe's. The line would put it in a: its
+    # intercept is under its threshold, the mean is over θ₀/√n, and the fit check keeps the mean.
+    tau = np.array([0.36, 0.36, -0.36, -0.36, -0.36, -0.36, -0.36, -0.14, -0.146, -0.119])
+    read = np.array([-0.131, -0.117, -0.027, -0.116, 0.016, -0.004, -0.037, -0.018, 0.021, 0.977])
+    _, c = np.polyfit(tau, read, 1)
+    bound = theta0 * np.sqrt(0.1 + tau.mean() ** 2 / ((tau - tau.mean()) ** 2).sum())
+    assert abs(c) < bound and abs(read.mean()) > theta0 / np.sqrt(10)
+    assert holds_torque(read, tau, theta0)
+    # An offset command (τ̄²/S = 0.2 of the 0.3 that still fits): the intercept's standard
+    # error counts it; 0.06 N m is held against the mean's error alone, not against its own.
+    sym = np.array([2.6] * 5 + [-2.6] * 5)
+    offset = sym + np.sqrt(0.2 * (sym**2).sum())
+    line = 0.06 + 0.2 * offset
+    assert theta0 / np.sqrt(10) < 0.06 < theta0 * np.sqrt(0.1 + 0.2)
+    assert not holds_torque(line, offset, theta0)
     steady = np.full(10, 2.6)
     assert holds_torque(0.3 + noise, steady, theta0)
     assert holds_torque(0.2 * steady + noise, steady, theta0)  # a steady command: not told
     assert not holds_torque(noise, steady, theta0)
+
+
+def test_observed_controller_restarts_the_observer_where_the_isolator_asks() -> None:
+    """A restart the isolator asks for in a tick reaches the observer in that tick, once."""
+    r = robot(ROBOT)
+    ctl = ObservedController(make_controller(r, "osf_damping", []), IsolationSettings())
+    ctl.reset(r.home)
+    st = RobotState(r)
+    st.update(r.home, np.zeros(r.nq))
+    ref = Regulation(hand_position(r, r.home))(0.0)
+    full = JointSelection.full(r.nq)
+    ctl.compute(st, ref, full, 0.0)
+    update = ctl.isolator.update
+
+    def asking(*args):  # type: ignore[no-untyped-def]
+        out = update(*args)
+        ctl.isolator.restarts.append((2, 0.5))
+        return out
+
+    ctl.isolator.update = asking  # type: ignore[method-assign]
+    ctl.compute(st, ref, full, 0.002)
+    assert ctl.observer is not None and ctl.observer.r[2] == 0.5
+    assert ctl.isolator.restarts == []
 
 
 def test_isolation_settings_are_validated() -> None:

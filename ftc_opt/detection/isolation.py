@@ -32,11 +32,13 @@ is asked of it) and then resolved:
   within a physics step, a free or degraded joint under an unbalanced torque moves);
   the onset is found to a few ticks, and one found before the brake engaged puts the joint's
   last motion into the window: a joint that has stopped (its newest three samples, and the
-  last encoder difference, still) but was still for only part of the window is waited for, up
-  to ``lock_wait`` ticks more, until the window holds only its stillness;
+  last encoder difference, still) but was still for only part of the window (a sample of it
+  ``lock_span`` or more from the newest three's mean) is waited for, up to ``lock_wait`` ticks
+  more, until the window holds only its stillness;
 * as soon as it is seen moving after the onset (a drift of more than ``move_span`` rad over
-  those ticks, or a last encoder difference faster than ``move_speed`` rad/s), or after
-  ``lock_ticks`` ticks if it is not locked: **free** when ŝ < ``free_scale``, **degraded**
+  those ticks, or a last encoder difference faster than ``move_speed`` rad/s; a joint that has
+  stopped since is waited for as above), or after ``lock_ticks`` ticks (and the wait) if it is
+  not locked: **free** when ŝ < ``free_scale``, **degraded**
   with scale ŝ when ŝ ≤ ``healthy_scale`` (ŝ keeps being refined, and the announced scale
   follows it in steps of ``scale_step``), and **healthy** again (a false detection, reported
   as such) above;
@@ -190,6 +192,8 @@ class IsolationSettings:
                 "confirm_ticks and lock_ticks must be ≥ 1 and history ≥ 2 ticks, got "
                 f"{self.confirm_ticks}, {self.lock_ticks}, {self.history}"
             )
+        if not isinstance(self.lock_wait, int):
+            raise DetectionConfigError(f"lock_wait is a number of ticks, got {self.lock_wait!r}")
         if self.history <= self.lock_ticks + self.lock_wait or not (
             self.unheld_ticks == 0
             or (isinstance(self.unheld_ticks, int) and self.unheld_ticks < self.lock_ticks)

@@ -45,14 +45,16 @@ SCALE_TOLERANCE = 0.1
 
 def record_from_line(line: dict[str, Any]) -> dict[str, Any]:
     """The parts of an episode record the detection figures read, from its line of a campaign's
-    ``episodes.jsonl`` (which is committed in place of the episode files)."""
+    ``episodes.jsonl`` (which is committed in place of the episode files). A line of an oracle
+    episode has no decisions, and gives no failure events; one written before lines carried
+    ``lost_torque`` counts every failure as observable, as :func:`failure_events` does."""
     return {
         "robot": line["robot"],
         "method": line["method"],
-        "scenario": {"failures": line["failures"], "duration": line["duration"]},
+        "scenario": {"failures": line.get("failures", []), "duration": line.get("duration")},
         "outcome": {
             "halt": line["halt"],
-            "detection": line["detection"],
+            "detection": line.get("detection"),
             "lost_torque": line.get("lost_torque"),
         },
     }
