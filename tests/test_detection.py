@@ -620,14 +620,6 @@ def test_held_torque_is_what_the_actuator_does_not_explain() -> None:
     line = 0.06 + 0.2 * offset
     assert theta0 / np.sqrt(10) < 0.06 < theta0 * np.sqrt(0.1 + 0.2)
     assert not holds_torque(line, offset, theta0)
-    # A brake holding 0.1 N m under the probe (newest 6 ticks) and 0.4 N m before the joint's
-    # announcement, when the controller still commanded 1.44 N m: two levels that a line through
-    # the whole window fits exactly, with ĉ = 0; over the probe's ticks alone the command is
-    # steady, and the mean says held.
-    cmd = np.array([0.36] * 6 + [1.44] * 4)
-    held = np.array([0.1] * 6 + [0.4] * 4) + noise / 10
-    assert not holds_torque(held, cmd, theta0)
-    assert holds_torque(held, cmd, theta0, probed=6)
     steady = np.full(10, 2.6)
     assert holds_torque(0.3 + noise, steady, theta0)
     assert holds_torque(0.2 * steady + noise, steady, theta0)  # a steady command: not told

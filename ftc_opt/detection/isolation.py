@@ -82,17 +82,15 @@ reading (θ₀ is set at about three times the sensor noise), so that a free joi
 gearbox's friction or its posture keeps still, which reads noise only, is not taken for locked,
 and a brake is, however little it holds, once that is above the noise of the mean. The held
 torque is what the joint's own actuator does not explain: when the command varies over the
-ticks since the joint was announced, where only the probe's square wave was commanded there (a
-command of the controller's own moves the arm, and with it the torque a brake must hold), those
-readings are fitted as τ̃ = a τ + c and the held torque is ĉ, judged against its own standard
-error, three times (θ₀/3) √(1/n + τ̄²/S) with S = Σ (τ − τ̄)²; a degraded actuator that
-friction keeps still reads a τ (a the scale, c = 0) and a brake reads c whatever is commanded
-(a locked joint's actuator applies nothing). With fewer than 4 such ticks, a command too steady
-for the fit (that error above twice the mean's), or readings the line does not fit to within
-twice their noise (the impulse of a brake stopping the joint, a held torque that changed), the
-mean over the whole window is used. And a joint announced healthy restarts its residual filter
-from the newest mismatch (the torque a brake held before its release is not left to decay
-through the filter and be detected again).
+window (the probe's square wave on a pending joint), the readings are fitted as τ̃ = a τ + c and
+the held torque is ĉ, judged against its own standard error, three times (θ₀/3) √(1/n + τ̄²/S)
+with S = Σ (τ − τ̄)²; a degraded actuator that friction keeps still reads a τ (a the scale,
+c = 0) and a brake reads c whatever is commanded (a locked joint's actuator applies nothing).
+With a command too steady for the fit (that error above twice the mean's), or readings the line
+does not fit to within twice their noise (the impulse of a brake stopping the joint, a held
+torque that changed within the window), the mean is used. And
+a joint announced healthy restarts its residual filter from the newest mismatch (the torque a
+brake held before its release is not left to decay through the filter and be detected again).
 
 Optionally, no joint is detected for ``recovery_grace`` s after a recovery: the residual still
 carries the torque the failed actuator or the brake did not deliver, decaying through the
@@ -230,27 +228,24 @@ results/tuning/isolation_torque) instead of at the end of the lock window. The o
 are the observer's."""
 
 
-def holds_torque(readings: Array, commands: Array, theta0: float, probed: int = -1) -> bool:
-    """Whether joint torque sensor ``readings`` τ̃ (N m, newest first) over n ticks show a torque
-    that the ``commands`` τ (N m) the actuator was given do not explain, at three standard errors
-    of a reading noise θ₀/3: ĉ of the fit τ̃ = a τ + c over the newest ``probed`` ticks (-1: all),
-    those commanded the probe alone (a command of the controller's own moves the arm, and the
-    torque a brake holds with it), or the mean of all n readings when fewer than 4, commands too
-    steady to fit, or a line that leaves more than twice that noise (a brake's stopping impulse,
-    a held torque that changed) (module docstring, "Torque sensors")."""
+def holds_torque(readings: Array, commands: Array, theta0: float) -> bool:
+    """Whether joint torque sensor ``readings`` τ̃ (N m) over n ticks show a torque that the
+    ``commands`` τ (N m) the actuator was given do not explain, at three standard errors of a
+    reading noise θ₀/3: ĉ of the fit τ̃ = a τ + c, or the mean of τ̃ when the commands are too
+    steady to fit or the line leaves more than twice that noise (a brake's stopping impulse, a
+    held torque that changed within the window) (module docstring, "Torque sensors")."""
     n = len(readings)
-    y, x = (readings, commands) if probed < 0 else (readings[:probed], commands[:probed])
-    m = len(y)
-    mean_tau = float(x.mean()) if m else 0.0
-    dev = x - mean_tau
+    mean_tau = float(commands.mean())
+    dev = commands - mean_tau
     spread = float(dev @ dev)
-    if m >= 4 and spread > 0.0 and mean_tau * mean_tau / spread <= 3.0 / m:
-        a = float(dev @ y) / spread
-        c = float(y.mean()) - a * mean_tau
-        res = y - a * x - c
-        if float(res @ res) <= (m - 2) * (2.0 * theta0 / 3.0) ** 2:  # the line fits the noise
-            return abs(c) > theta0 * math.sqrt(1.0 / m + mean_tau * mean_tau / spread)
-    return bool(abs(float(readings.mean())) > theta0 / math.sqrt(n))
+    held = float(readings.mean())
+    if n > 2 and spread > 0.0 and mean_tau * mean_tau / spread <= 3.0 / n:
+        a = float(dev @ readings) / spread
+        c = held - a * mean_tau
+        res = readings - a * commands - c
+        if float(res @ res) <= (n - 2) * (2.0 * theta0 / 3.0) ** 2:  # the line fits the noise
+            return abs(c) > theta0 * math.sqrt(1.0 / n + mean_tau * mean_tau / spread)
+    return bool(abs(held) > theta0 / math.sqrt(n))
 
 
 def stillness(qs: Array, span: float) -> tuple[float, int]:
@@ -484,11 +479,11 @@ class FaultIsolator:
         self._set(j, JointMode.PENDING)
 
     def _holds_torque(self, j: int, rows: list[int]) -> bool:
-        """Whether something holds joint j: always without torque sensors; with them
-        :func:`holds_torque` of τ̃ = m + τ over rows, its line over those since j's announcement."""
-        tau, probed = self._tau_hist[rows, j], self._n - self._since.get(j, self._n)
+        """Whether something holds joint j: always without torque sensors (no evidence either
+        way); with them :func:`holds_torque` of the readings τ̃ = m + τ and commands over rows."""
+        tau = self._tau_hist[rows, j]
         readings = self._r_hist[rows, j] + tau
-        return not self.torque_sensing or holds_torque(readings, tau, self._theta0[j], probed)
+        return not self.torque_sensing or holds_torque(readings, tau, float(self._theta0[j]))
 
     def _min_excitation(self, j: int) -> float:
         return float(self._theta0[j] ** 2) * 4.0
