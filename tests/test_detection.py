@@ -584,6 +584,38 @@ def test_a_recovered_joint_restarts_its_residual_at_its_baseline() -> None:
             assert iso.restarts == [] and iso.residual[2] == 5.0
 
 
+def test_a_joint_announced_free_early_is_waited_for_before_its_lock_is_decided() -> None:
+    """With torque sensors: a locked joint whose brake holds nothing at first (the reading is 0
+    N m against a 5 N m command) is announced free after the unheld ticks; it moved slowly (0.09
+    rad/s) until 6 ticks after the mismatch began, so its first lock window is not still.
+    Without ``lock_wait`` it stays free; with it, the window slides on, and once the brake holds
+    (1 N m from tick 105) it is locked."""
+    from ftc_opt.detection import FaultIsolator
+
+    r = robot(ROBOT)
+    k, dt = r.nq, 0.002
+
+    def run(lock_wait: int) -> list[tuple[int, JointMode]]:
+        settings = replace(TORQUE_SENSOR_ISOLATION, lock_wait=lock_wait)
+        iso = FaultIsolator(r, settings, dt=dt, torque_sensing=True)
+        q, zeros, tau = r.home.copy(), np.zeros(k), np.zeros(k)
+        tau[3] = 5.0
+        for i in range(180):
+            qd, m = zeros.copy(), zeros.copy()
+            if 60 <= i < 103:
+                q[3] += 0.09 * dt
+                qd[3] = 0.09
+            if i >= 97:
+                m[3] = (0.0 if i < 105 else 1.0) - tau[3]  # the brake's reading less the command
+            iso.update(i * dt, q.copy(), qd, m, tau, tau)
+        return [(round(d.t / dt), d.mode) for d in iso.decisions if d.joint == 3]
+
+    early = run(0)
+    assert [m for _, m in early] == [JointMode.PENDING, JointMode.FREE]
+    waited = run(10)
+    assert waited[:2] == early and waited[-1] == (102 + 10 - 1, JointMode.LOCKED)
+
+
 def test_held_torque_is_what_the_actuator_does_not_explain() -> None:
     """Ten readings of a still joint under a probe that flips after seven ticks (±2.6 N m),
     noise θ₀/3 = 0.05 N m: a degraded actuator (a = 0.2) friction keeps still reads a τ, whose
