@@ -479,11 +479,11 @@ class FaultIsolator:
         self._set(j, JointMode.PENDING)
 
     def _holds_torque(self, j: int, rows: list[int]) -> bool:
-        """Whether something holds joint j: always without torque sensors (no evidence either
-        way); with them :func:`holds_torque` of the readings τ̃ = m + τ and commands over rows."""
+        """Whether something holds joint j: :func:`holds_torque` of τ̃ = m + τ over ``rows``."""
+        if not self.torque_sensing:
+            return True  # no evidence either way
         tau = self._tau_hist[rows, j]
-        readings = self._r_hist[rows, j] + tau
-        return not self.torque_sensing or holds_torque(readings, tau, float(self._theta0[j]))
+        return holds_torque(self._r_hist[rows, j] + tau, tau, float(self._theta0[j]))
 
     def _min_excitation(self, j: int) -> float:
         return float(self._theta0[j] ** 2) * 4.0

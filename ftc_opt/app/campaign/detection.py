@@ -132,11 +132,13 @@ def failure_events(rec: dict[str, Any]) -> list[dict[str, Any]]:
             else 1e3 * max(0.0, iso - max(t0, t_obs))
         )
         if f["mode"] == "degraded":
-            for key, t_from in (("scale_error", t0), ("observable_scale_error", t_obs)):
-                if key == "scale_error" or ev["observable"]:
-                    err = _scale_error(decisions, f, max(t0, t_from or t0) + SCALE_CHECK_S, t1)
-                    if err is not None:
-                        ev[key] = err
+            checks = {"scale_error": t0}
+            if ev["observable"] and t_obs is not None:
+                checks["observable_scale_error"] = max(t0, t_obs)
+            for key, t_from in checks.items():
+                err = _scale_error(decisions, f, t_from + SCALE_CHECK_S, t1)
+                if err is not None:
+                    ev[key] = err
         out.append(ev)
     return out
 
@@ -288,15 +290,15 @@ def detection_markdown(summary: dict[str, Any]) -> str:
     for robot, modes in summary["robots"].items():
         for mode, e in modes.items():
             ob = e["observable"]
-            scale = "; ".join(
-                "–"
-                if sc is None or sc["within_tolerance"] is None
-                else f"{100 * sc['within_tolerance']:.0f} % of {sc['n']} (median error "
-                f"{sc['median']:.3f})"
-                for sc in (e.get("scale_error"), ob.get("scale_error"))
-            )
-            if "scale_error" not in e:
-                scale = "–"
+            scale = "–"
+            if "scale_error" in e:
+                scale = "; ".join(
+                    "–"
+                    if sc is None or sc["within_tolerance"] is None
+                    else f"{100 * sc['within_tolerance']:.0f} % of {sc['n']} (median error "
+                    f"{sc['median']:.3f})"
+                    for sc in (e["scale_error"], ob.get("scale_error"))
+                )
             ob_rate = "–" if ob["isolation_rate"] is None else f"{100 * ob['isolation_rate']:.1f} %"
             ob_ms = ", ".join(
                 " / ".join(
