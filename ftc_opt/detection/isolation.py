@@ -59,20 +59,17 @@ small matrix products, a bounded cost), and the kept fit's chains are set to the
 from k₀ (again from the impulse response), so that it continues tick by tick.
 
 Recovery. A joint announced free or locked is *probed*: the controller's command there (zero) is
-replaced by a square wave of amplitude ``probe_fraction`` τ_max,j and period ``probe_period``, which
-a failed actuator does not deliver, so it costs nothing while the joint is failed. Its response,
-fitted as above with forgetting over ``recovery_time``, gives ŝ ≈ 0 while failed and ≈ 1 once the
-actuator is back: healthy again after ``recovery_ticks`` ticks in a row with ŝ > ``recovery_scale``.
-A locked joint that moves again faster than ``unlock_speed`` is either a released brake or a free
-joint that was only still (held by friction or at a posture where nothing pulls it, and taken for
-locked): with ``unlock_probe`` it is announced free and recovers through the probe like a free
-joint, so that only an actuator that acts again is announced healthy; without it, it is healthy
-again at once. With ``restart_on_recovery``, a joint announced healthy again after a failure has its
-residual restarted at its baseline, the isolator's filter and the observer's own recursion alike
-(:meth:`~.observer.MomentumObserver.restart`, which the :class:`~.controller.ObservedController`
-calls for :attr:`FaultIsolator.restarts`): the torque the brake held, or the failed actuator did not
-deliver, would otherwise decay through the observer's lag (1/K_O) and be detected again as a new
-fault.
+replaced by a square wave of amplitude ``probe_fraction`` τ_max,j and period ``probe_period``,
+which a failed actuator does not deliver, so it costs nothing while the joint is failed. Its
+response, fitted as above with forgetting over ``recovery_time``, gives ŝ ≈ 0 while failed and
+≈ 1 once the actuator is back: healthy again after ``recovery_ticks`` ticks in a row with
+ŝ > ``recovery_scale``. A locked joint that moves again (released brake)
+is healthy again at once. With ``restart_on_recovery``, a joint announced healthy again after a
+failure has its residual restarted at its baseline, the isolator's filter and the observer's
+own recursion alike (:meth:`~.observer.MomentumObserver.restart`, which the
+:class:`~.controller.ObservedController` calls for :attr:`FaultIsolator.restarts`): the torque
+the brake held, or the failed actuator did not deliver, would otherwise decay through the
+observer's lag (1/K_O) and be detected again as a new fault.
 
 Torque sensors. With joint torque sensors, the isolator reads the mismatch m = τ̃ − τ between the
 measured torque and the command of the period that just ended instead of the residual: (s − 1) τ
@@ -169,7 +166,6 @@ class IsolationSettings:
     move_span: float = 1e-3
     move_speed: float = 0.1
     unlock_speed: float = 0.1
-    unlock_probe: bool = True
     probe_fraction: float = 0.03
     probe_period: float = 0.04
     recovery_time: float = 0.2
@@ -576,7 +572,7 @@ class FaultIsolator:
                 if self.modes[j] is not JointMode.FREE:
                     return
         if mode is JointMode.LOCKED and abs(qd) > s.unlock_speed:
-            self._set(j, *((JointMode.FREE, 0.0) if s.unlock_probe else (JointMode.HEALTHY, 1.0)))
+            self._set(j, JointMode.HEALTHY)
             return
         probe = self._probe_fits.get(j)
         if probe is None or mode is JointMode.LOCKED:
