@@ -34,7 +34,13 @@ is asked of it) and then resolved:
   last motion into the window: a joint that has stopped (its newest three samples, and the
   last encoder difference, still) but was still for only part of the window (a sample of it
   ``lock_span`` or more from the newest three's mean) is waited for, up to ``lock_wait`` ticks
-  more, until the window holds only its stillness;
+  more, until the window holds only its stillness; and, with ``held_fraction`` > 0, only if
+  something held it there: the torque the observer sees holding it, the mean over the window
+  of e + φ (φ the commands since the onset through the residual's chain: a locked joint's
+  actuator applies nothing, so e = λ̄ − φ with λ̄ the brake's torque, while a free joint that
+  nothing pulls, at a posture where gravity and the coupling balance, gives e + φ ≈ 0),
+  exceeds ``held_fraction`` θ₀ (:func:`observed_hold`); a still joint that nothing held is
+  resolved by ŝ below (free);
 * as soon as it is seen moving after the onset (a drift of more than ``move_span`` rad over
   those ticks, or a last encoder difference faster than ``move_speed`` rad/s; a joint that has
   stopped since is waited for as above), or after ``lock_ticks`` ticks (and the wait) if it is
@@ -162,6 +168,7 @@ class IsolationSettings:
     lock_span: float = 1.5e-4
     lock_ticks: int = 10
     lock_wait: int = 10
+    held_fraction: float = 0.3
     unheld_ticks: int = 0
     move_span: float = 1e-3
     move_speed: float = 0.1
@@ -248,6 +255,16 @@ def holds_torque(readings: Array, commands: Array, theta0: float) -> bool:
     return bool(abs(held) > theta0 / math.sqrt(n))
 
 
+def observed_hold(e: Array, tau: Array, response: ChainResponse, n: int) -> float:
+    """The torque that held a still joint over its newest ``n`` ticks, as the observer sees it
+    (N m): the mean of e + φ, with e the residual and φ the commands ``tau`` since the onset
+    (oldest first) through the residual's chain (:class:`ChainResponse`). A locked joint's
+    actuator applies nothing, so e = λ̄ − φ (λ̄ the brake's torque through the chain); a free
+    joint that nothing pulls gives e = −φ, and e + φ ≈ 0."""
+    phi = response.T[: len(tau), : len(tau)] @ tau
+    return float(np.mean((e + phi)[-n:]))
+
+
 def stillness(qs: Array, span: float) -> tuple[float, int]:
     """Of a joint's positions ``qs`` (rad, newest first): the drift, |mean of the newest three −
     mean of the oldest three| (fewer in short windows; the means average encoder noise), and the
@@ -287,6 +304,8 @@ class FaultIsolator:
         self.k = k
         self._a = 1.0 if self.torque_sensing else s.observer_gain * self.dt
         self._b = 1.0 - math.exp(-self.dt / s.residual_time) if s.residual_time > 0 else 1.0
+        chain = (self._a, self._b, s.residual_stages, self.velocity_filter, self.differenced)
+        self._chain: ChainArgs = chain  # what a torque at a joint goes through to e
         self._theta0 = s.threshold_floor + s.threshold_per_tau_max * robot.tau_max
         self._probe_amp = s.probe_fraction * robot.tau_max
         self._baseline_rate = min(1.0, self.dt / s.baseline_time) if s.baseline_time > 0 else 1.0
@@ -324,17 +343,8 @@ class FaultIsolator:
         self.actuation = JointSelection(k, ())
         self._t = 0.0
 
-    def _chain_args(self) -> ChainArgs:
-        return (
-            self._a,
-            self._b,
-            self.settings.residual_stages,
-            self.velocity_filter,
-            self.differenced,
-        )
-
     def _new_fit(self, forget: float = 1.0, friction: bool = True) -> ScaleFit:
-        return ScaleFit(self._chain_args(), forget, friction)
+        return ScaleFit(self._chain, forget, friction)
 
     @property
     def threshold_floor_per_joint(self) -> Array:
@@ -453,7 +463,7 @@ class FaultIsolator:
 
     def _chain_response(self) -> ChainResponse:
         """The residual chain's impulse response over the history (built on first use)."""
-        self._response = self._response or ChainResponse(self._chain_args(), self.settings.history)
+        self._response = self._response or ChainResponse(self._chain, self.settings.history)
         return self._response
 
     def _detect(self, j: int) -> None:
@@ -481,7 +491,13 @@ class FaultIsolator:
     def _holds_torque(self, j: int, rows: list[int]) -> bool:
         """Whether something holds joint j: :func:`holds_torque` of τ̃ = m + τ over ``rows``."""
         if not self.torque_sensing:
-            return True  # no evidence either way
+            if self.settings.held_fraction <= 0.0:
+                return True  # no evidence asked for
+            n_h, k0 = self.settings.history, int(self._onset[j])
+            ticks = np.arange(max(k0, self._n - n_h + 1), self._n) % n_h  # oldest first
+            e, tau = self._e_hist[ticks, j], self._tau_hist[ticks, j]
+            held = observed_hold(e, tau, self._chain_response(), len(rows))
+            return abs(held) > self.settings.held_fraction * float(self._theta0[j])
         tau = self._tau_hist[rows, j]
         return holds_torque(self._r_hist[rows, j] + tau, tau, float(self._theta0[j]))
 
