@@ -836,3 +836,61 @@ def test_experiment_runs_with_the_observer(tmp_path) -> None:  # type: ignore[no
     assert detection_folder(tmp_path, "observer") == tmp_path / "observer"
     with pytest.raises(UnknownNameError, match="oracle"):
         detection_folder(tmp_path, "psychic")
+
+
+def test_observed_hold_is_the_brake_torque() -> None:
+    """λ̂ from a residual made by stepping the residual's chain tick by tick (not by the
+    impulse-response matrix observed_hold uses): a locked joint (its actuator applies nothing,
+    the brake λ) gives λ from the first ticks after the onset on, whatever was commanded; a
+    free one nothing."""
+    from ftc_opt.detection.fit import ChainResponse, ResidualChain
+    from ftc_opt.detection.isolation import observed_hold
+
+    chain = (100.0 * 0.002, 1.0 - np.exp(-0.002 / 0.005), 1, 0.0, False)
+    rng = np.random.default_rng(7)
+    tau = rng.normal(0.0, 2.0, 12)
+    lam = 1.7
+    locked, free = ResidualChain(*chain), ResidualChain(*chain)
+    e_locked = np.array([locked.step(lam - t) for t in tau])
+    e_free = np.array([free.step(-t) for t in tau])
+    response = ChainResponse(chain, 100)
+    assert observed_hold(e_locked, tau, response, 10) == pytest.approx(lam, rel=1e-9)
+    assert observed_hold(e_locked, tau, response, 3) == pytest.approx(lam, rel=1e-9)
+    assert abs(observed_hold(e_free, tau, response, 10)) < 1e-9
+    assert abs(e_locked[-10:].mean() + response.T[:12, :12].dot(tau)[-10:].mean()) < 0.8 * lam
+
+
+def _still_failure(held: float, settings: IsolationSettings) -> list[JointMode]:
+    """Modes of an isolator fed a joint that never moves, commanded 8 N m until it is detected
+    (then the probe), whose actuator stops acting at tick 60 while ``held`` N m hold it: the
+    residual is the observer's recursion on τ_f = held − τ (a free joint that nothing pulls:
+    held = 0; a brake: its torque)."""
+    from ftc_opt.detection import FaultIsolator
+
+    r = robot(ROBOT)
+    k, dt, j = r.nq, 0.002, 2
+    iso = FaultIsolator(r, settings, dt=dt)
+    a = settings.observer_gain * dt
+    q, zeros = r.home.copy(), np.zeros(k)
+    res, tau = np.zeros(k), np.zeros(k)
+    for i in range(200):
+        iso.update(i * dt, q.copy(), zeros, res.copy(), tau.copy(), tau.copy())
+        tau[:] = iso.probe((i + 1) * dt)  # the command of the coming period
+        if iso.modes[j] is JointMode.HEALTHY:
+            tau[j] = 8.0
+        lost = held - tau[j] if i >= 60 else 0.0
+        res[j] += a * (lost - res[j])  # the residual at the next tick
+    return [d.mode for d in iso.decisions if d.joint == j]
+
+
+def test_a_still_joint_that_nothing_holds_is_not_taken_for_locked() -> None:
+    """Still both, a free joint that nothing pulls and a braked one differ in what holds them:
+    with held_fraction the first is free and the second locked; without it both are locked."""
+    s = IsolationSettings()
+    assert s.held_fraction > 0.0
+    assert _still_failure(0.0, s)[-1] is JointMode.FREE
+    assert JointMode.LOCKED not in _still_failure(0.0, s)
+    assert _still_failure(2.0, s)[-1] is JointMode.LOCKED
+    blind = replace(s, held_fraction=0.0)
+    assert _still_failure(0.0, blind)[-1] is JointMode.LOCKED
+    assert _still_failure(2.0, blind)[-1] is JointMode.LOCKED

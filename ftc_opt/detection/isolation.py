@@ -35,12 +35,11 @@ is asked of it) and then resolved:
   last encoder difference, still) but was still for only part of the window (a sample of it
   ``lock_span`` or more from the newest three's mean) is waited for, up to ``lock_wait`` ticks
   more, until the window holds only its stillness; and, with ``held_fraction`` > 0, only if
-  something held it there: the torque the observer sees holding it, the mean over the window
-  of e + φ (φ the commands since the onset through the residual's chain: a locked joint's
-  actuator applies nothing, so e = λ̄ − φ with λ̄ the brake's torque, while a free joint that
-  nothing pulls, at a posture where gravity and the coupling balance, gives e + φ ≈ 0),
-  exceeds ``held_fraction`` θ₀ (:func:`observed_hold`); a still joint that nothing held is
-  resolved by ŝ below (free);
+  something held it there: the torque λ̂ the observer sees holding it over the window exceeds
+  ``held_fraction`` θ₀ (a locked joint's actuator applies nothing, so e = λ ψ − φ with ψ a
+  unit step and φ the commands since the onset through the residual's chain, while a free
+  joint that nothing pulls, at a posture where gravity and the coupling balance, gives
+  e = −φ: :func:`observed_hold`); a still joint that nothing held is resolved by ŝ below;
 * as soon as it is seen moving after the onset (a drift of more than ``move_span`` rad over
   those ticks, or a last encoder difference faster than ``move_speed`` rad/s; a joint that has
   stopped since is waited for as above), or after ``lock_ticks`` ticks (and the wait) if it is
@@ -256,13 +255,15 @@ def holds_torque(readings: Array, commands: Array, theta0: float) -> bool:
 
 
 def observed_hold(e: Array, tau: Array, response: ChainResponse, n: int) -> float:
-    """The torque that held a still joint over its newest ``n`` ticks, as the observer sees it
-    (N m): the mean of e + φ, with e the residual and φ the commands ``tau`` since the onset
-    (oldest first) through the residual's chain (:class:`ChainResponse`). A locked joint's
-    actuator applies nothing, so e = λ̄ − φ (λ̄ the brake's torque through the chain); a free
-    joint that nothing pulls gives e = −φ, and e + φ ≈ 0."""
-    phi = response.T[: len(tau), : len(tau)] @ tau
-    return float(np.mean((e + phi)[-n:]))
+    """The torque λ̂ (N m) that held a still joint over its newest ``n`` ticks, as the observer
+    sees it, from its residual e and the commands ``tau`` since the onset (oldest first). A
+    locked joint's actuator applies nothing, so e = λ ψ − φ, with φ the commands and ψ the unit
+    step since the onset through the residual's chain (:class:`ChainResponse`); λ̂ is the least
+    squares of e + φ = λ ψ, which a free joint that nothing pulls (e = −φ) gives as 0."""
+    T = response.T[: len(tau), : len(tau)]
+    held = (e + T @ tau)[-n:]
+    step = T.sum(axis=1)[-n:]
+    return float(step @ held / (step @ step))
 
 
 def stillness(qs: Array, span: float) -> tuple[float, int]:
