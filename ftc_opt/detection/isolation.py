@@ -167,7 +167,7 @@ class IsolationSettings:
     lock_span: float = 1.5e-4
     lock_ticks: int = 10
     lock_wait: int = 10
-    held_fraction: float = 0.15
+    held_fraction: float = 0.3
     unheld_ticks: int = 0
     move_span: float = 1e-3
     move_speed: float = 0.1
