@@ -886,11 +886,11 @@ def _still_failure(held: float, settings: IsolationSettings) -> list[JointMode]:
 def test_a_still_joint_that_nothing_holds_is_not_taken_for_locked() -> None:
     """Still both, a free joint that nothing pulls and a braked one differ in what holds them:
     with held_fraction the first is free and the second locked; without it both are locked."""
-    s = IsolationSettings()
-    assert s.held_fraction > 0.0
+    blind = IsolationSettings()
+    s = replace(blind, held_fraction=0.15)
     assert _still_failure(0.0, s)[-1] is JointMode.FREE
     assert JointMode.LOCKED not in _still_failure(0.0, s)
     assert _still_failure(2.0, s)[-1] is JointMode.LOCKED
-    blind = replace(s, held_fraction=0.0)
+    assert blind.held_fraction == 0.0  # off by default
     assert _still_failure(0.0, blind)[-1] is JointMode.LOCKED
     assert _still_failure(2.0, blind)[-1] is JointMode.LOCKED

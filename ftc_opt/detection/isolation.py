@@ -39,7 +39,10 @@ is asked of it) and then resolved:
   ``held_fraction`` θ₀ (a locked joint's actuator applies nothing, so e = λ ψ − φ with ψ a
   unit step and φ the commands since the onset through the residual's chain, while a free
   joint that nothing pulls, at a posture where gravity and the coupling balance, gives
-  e = −φ: :func:`observed_hold`); a still joint that nothing held is resolved by ŝ below;
+  e = −φ: :func:`observed_hold`); a still joint that nothing held is resolved by ŝ below.
+  Off by default: on the tuning campaign 0.15 isolated 7 more free failures, but 2 fewer
+  locked ones (a brake holding 0.1-0.3 N m) and one episode fewer survived (a free joint its
+  gearbox's 4.4 N m of friction held, which the locked model had kept);
 * as soon as it is seen moving after the onset (a drift of more than ``move_span`` rad over
   those ticks, or a last encoder difference faster than ``move_speed`` rad/s; a joint that has
   stopped since is waited for as above), or after ``lock_ticks`` ticks (and the wait) if it is
@@ -167,7 +170,7 @@ class IsolationSettings:
     lock_span: float = 1.5e-4
     lock_ticks: int = 10
     lock_wait: int = 10
-    held_fraction: float = 0.3
+    held_fraction: float = 0.0
     unheld_ticks: int = 0
     move_span: float = 1e-3
     move_speed: float = 0.1
