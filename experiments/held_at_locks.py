@@ -1,4 +1,4 @@
-"""What held each joint the observer announced locked on `tuning`: the data behind ``held_fraction``.
+"""What held each joint the observer announced locked on `tuning`, behind ``held_fraction``.
 
 Every `tuning` episode (seed 1, never `standard`) of the kept isolator's campaign
 (``results/tuning/isolation_lock/lock_wait_observer``) with a locked announcement is run again
