@@ -551,8 +551,11 @@ def test_a_joint_stopped_after_an_early_onset_is_locked() -> None:
         assert waited[0][1] is JointMode.PENDING and waited[-1][1] is JointMode.LOCKED
         # the last move at tick 102: a whole window of stillness (10 ticks) ends at tick 111
         assert waited[-1][0] == 102 + 10 - 1
-    # the slow joint's onset 9 ticks before the window's stillness: a wait of 2 is too short
-    assert _stopping_joint(2, 103, 0.09, 6)[-1][1] is JointMode.FREE
+    # the slow joint's onset 9 ticks before the window's stillness: a wait of w < 4 ticks is too
+    # short, and it lasts w ticks exactly (resolved w ticks after the first window's end, 106)
+    for w in range(4):
+        assert _stopping_joint(w, 103, 0.09, 6)[-1] == (106 + w, JointMode.FREE)
+    assert _stopping_joint(4, 103, 0.09, 6)[-1] == (110, JointMode.LOCKED)
     assert _stopping_joint(10, stop=None) == _stopping_joint(0, stop=None)
     assert _stopping_joint(0, stop=None)[-1][1] is JointMode.FREE
 
@@ -652,6 +655,14 @@ def test_held_torque_is_what_the_actuator_does_not_explain() -> None:
     line = 0.06 + 0.2 * offset
     assert theta0 / np.sqrt(10) < 0.06 < theta0 * np.sqrt(0.1 + 0.2)
     assert not holds_torque(line, offset, theta0)
+    # The fit check counts the line's two parameters (n − 2 degrees of freedom): a degraded
+    # actuator's readings whose residual off the line is (n − 1) (2θ₀/3)² do not fit, and the
+    # mean (held) decides; at (n − 2.5) (2θ₀/3)² the line fits and says nothing is held.
+    basis = np.linalg.qr(np.column_stack([np.ones(10), probe]))[0]
+    off = noise - basis @ (basis.T @ noise)
+    for dof, held in ((9.0, True), (7.5, False)):
+        readings = 0.2 * probe + off * (2 * theta0 / 3) * np.sqrt(dof) / np.linalg.norm(off)
+        assert holds_torque(readings, probe, theta0) is held
     steady = np.full(10, 2.6)
     assert holds_torque(0.3 + noise, steady, theta0)
     assert holds_torque(0.2 * steady + noise, steady, theta0)  # a steady command: not told
