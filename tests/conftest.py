@@ -12,6 +12,9 @@ from ftc_opt.model.robot import RobotModel, load_robot
 from ftc_opt.model.symbolic import SymbolicDynamics
 
 SHIPPED = ("panda", "humanoid_arm")
+"""The robots the controller tests run on (their settings and thresholds are these robots').
+
+Every model test (``any_robot``) also runs on comanplus_arm and on a UR5 from its URDF."""
 
 
 @functools.cache
@@ -53,6 +56,6 @@ def shipped(request: pytest.FixtureRequest) -> str:
     return request.param
 
 
-@pytest.fixture(params=(*SHIPPED, "ur5"))
+@pytest.fixture(params=(*SHIPPED, "comanplus_arm", "ur5"))
 def any_robot(request: pytest.FixtureRequest) -> str:
     return request.param

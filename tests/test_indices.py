@@ -54,16 +54,16 @@ def _central(fun, x: np.ndarray, eps: float) -> np.ndarray:
 
 
 @pytest.mark.parametrize("joints", [(1,), (3,), (1, 3)])
-def test_gfs_derivatives_match_central_differences(shipped: str, joints: tuple[int, ...]) -> None:
+def test_gfs_derivatives_match_central_differences(any_robot: str, joints: tuple[int, ...]) -> None:
     """Exact ∂ẍ_f/∂(q, q̇, ẍ*) and ∂𝓕/∂q against central differences of the *numeric* path."""
-    index = gfs(shipped, joints)
-    st = RobotState(robot(shipped))
+    index = gfs(any_robot, joints)
+    st = RobotState(robot(any_robot))
 
     def r_num(q, qd, xdd):
         st.update(q, qd)
         return index.numeric_residual(st, xdd)
 
-    for q, qd, xdd in random_states(shipped, 5, seed=9):
+    for q, qd, xdd in random_states(any_robot, 5, seed=9):
         ev = index.evaluate(q, qd, xdd)
         scale = max(1.0, np.abs(ev.dr_dq).max())
         np.testing.assert_allclose(
