@@ -656,11 +656,11 @@ def test_held_torque_is_what_the_actuator_does_not_explain() -> None:
     assert theta0 / np.sqrt(10) < 0.06 < theta0 * np.sqrt(0.1 + 0.2)
     assert not holds_torque(line, offset, theta0)
     # The fit check counts the line's two parameters (n − 2 degrees of freedom): a degraded
-    # actuator's readings whose residual off the line is (n − 1) (2θ₀/3)² do not fit, and the
+    # actuator's readings whose residual off the line is (n − 1.5) (2θ₀/3)² do not fit, and the
     # mean (held) decides; at (n − 2.5) (2θ₀/3)² the line fits and says nothing is held.
     basis = np.linalg.qr(np.column_stack([np.ones(10), probe]))[0]
     off = noise - basis @ (basis.T @ noise)
-    for dof, held in ((9.0, True), (7.5, False)):
+    for dof, held in ((8.5, True), (7.5, False)):
         readings = 0.2 * probe + off * (2 * theta0 / 3) * np.sqrt(dof) / np.linalg.norm(off)
         assert holds_torque(readings, probe, theta0) is held
     steady = np.full(10, 2.6)

@@ -34,7 +34,8 @@ is asked of it) and then resolved:
   last motion into the window: a joint that has stopped (its newest three samples, and the
   last encoder difference, still) but was still for only part of the window (a sample of it
   ``lock_span`` or more from the newest three's mean) is waited for, up to ``lock_wait`` ticks
-  more, until the window holds only its stillness; and, with ``held_fraction`` > 0, only if
+  more, until the window holds only its stillness; and, with the observer and
+  ``held_fraction`` > 0, only if
   something held it there: the torque λ̂ the observer sees holding it over the window exceeds
   ``held_fraction`` θ₀ (a locked joint's actuator applies nothing, so e = λ ψ − φ with ψ a
   unit step and φ the commands since the onset through the residual's chain, while a free
@@ -266,7 +267,8 @@ def observed_hold(e: Array, tau: Array, response: ChainResponse, n: int) -> floa
     T = response.T[: len(tau), : len(tau)]
     held = (e + T @ tau)[-n:]
     step = T.sum(axis=1)[-n:]
-    return float(step @ held / (step @ step))
+    norm = float(step @ step)
+    return float(step @ held) / norm if norm > 0.0 else 0.0  # 0: a chain that passes nothing
 
 
 def stillness(qs: Array, span: float) -> tuple[float, int]:
@@ -493,7 +495,8 @@ class FaultIsolator:
         self._set(j, JointMode.PENDING)
 
     def _holds_torque(self, j: int, rows: list[int]) -> bool:
-        """Whether something holds joint j: :func:`holds_torque` of τ̃ = m + τ over ``rows``."""
+        """Whether something holds joint j over ``rows``: :func:`holds_torque` of τ̃ = m + τ, or
+        with the observer |:func:`observed_hold`| > ``held_fraction`` θ₀ (always if it is 0)."""
         if not self.torque_sensing:
             if self.settings.held_fraction <= 0.0:
                 return True  # no evidence asked for
