@@ -179,3 +179,22 @@ class ChainResponse:
         fit.g[:] = g[best]
         fit.count = float(count[best])
         return int(offsets[best])
+
+
+class RecoveryWatch:
+    """A joint announced healthy again after a failure, watched for ``ticks`` ticks with its
+    residual restarted at its baseline, so that e = (s − 1) φ of the commands since the recovery
+    (with the joint's friction): :meth:`add` returns ŝ of that fit once the commands have
+    excited it (Σ φ² ≥ ``min_excitation``, N² m²), None before; ``left`` counts the ticks down,
+    and ``start`` is the tick of the recovery."""
+
+    def __init__(self, chain: ChainArgs, ticks: int, min_excitation: float, start: int) -> None:
+        self.fit = ScaleFit(chain, 1.0, True)
+        self.left = ticks
+        self.min_excitation = min_excitation
+        self.start = start
+
+    def add(self, tau_prev: float, e: float, qd: float) -> float | None:
+        self.fit.add(tau_prev, e, qd)
+        self.left -= 1
+        return self.fit.scale(self.min_excitation)

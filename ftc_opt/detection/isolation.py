@@ -120,7 +120,7 @@ from numpy.typing import NDArray
 from ..errors import DetectionConfigError
 from ..model.robot import RobotModel
 from ..model.selection import JointSelection
-from .fit import ChainArgs, ChainResponse, ScaleFit
+from .fit import ChainArgs, ChainResponse, RecoveryWatch, ScaleFit
 
 Array = NDArray[np.float64]
 
@@ -183,6 +183,7 @@ class IsolationSettings:
     recovery_ticks: int = 10
     recovery_grace: float = 0.0
     restart_on_recovery: bool = False
+    recovery_probation: int = 50
     history: int = 100
 
     def __post_init__(self) -> None:
@@ -281,6 +282,20 @@ def stillness(qs: Array, span: float) -> tuple[float, int]:
     return abs(ref - float(qs[-m:].mean())), int(np.argmax(off)) if off.any() else len(qs)
 
 
+def probe_torque(
+    modes: list[JointMode], amplitude: Array, period: float, t: float, out: Array
+) -> Array:
+    """The probe at time t (s), written into ``out``: a square wave of ``amplitude`` (N m) and
+    ``period`` (s; 0: none) on the joints announced free, locked or pending, zero elsewhere."""
+    out[:] = 0.0
+    if period > 0.0:
+        sign = 1.0 if (t % period) < 0.5 * period else -1.0
+        for j, m in enumerate(modes):
+            if m in (JointMode.FREE, JointMode.LOCKED, JointMode.PENDING):
+                out[j] = sign * amplitude[j]
+    return out
+
+
 class FaultIsolator:
     """Per-joint detection and isolation (module docstring) at control period ``dt`` (s); with
     ``torque_sensing`` the input ``r`` of :meth:`update` is the torque-sensor mismatch
@@ -342,6 +357,7 @@ class FaultIsolator:
         self._fits: dict[int, ScaleFit] = {}
         self._provisional: set[int] = set()  # announced free before the end of the lock window
         self._probe_fits: dict[int, ScaleFit] = {}
+        self._watch: dict[int, RecoveryWatch] = {}  # on probation after a recovery
         self._since: dict[int, int] = {}  # tick of the last mode change
         self._announced_scale = np.ones(k)
         self._onset = np.zeros(k, dtype=int)  # tick k₀ at which the fault began
@@ -385,6 +401,7 @@ class FaultIsolator:
         self._since[j] = self._n
         self._provisional.discard(j)
         self._announced_scale[j] = scale if mode is JointMode.DEGRADED else 1.0
+        self._watch.pop(j, None)
         if mode in (JointMode.FREE, JointMode.LOCKED):
             self._probe_fits[j] = self._new_fit(self._forget, friction=False)
             self._recovering[j] = 0
@@ -395,9 +412,14 @@ class FaultIsolator:
             restart = None
             if self.torque_sensing:  # the mismatch has no memory: neither has its filter
                 restart = self._r_hist[(self._n - 1) % self.settings.history, j]
-            elif recovered and self.settings.restart_on_recovery:
+            elif recovered and (
+                self.settings.restart_on_recovery or self.settings.recovery_probation
+            ):
                 restart = self.baseline[j]  # the observer's residual restarts there too
                 self.restarts.append((j, float(restart)))
+            if recovered and self.settings.recovery_probation:
+                ticks = self.settings.recovery_probation
+                self._watch[j] = RecoveryWatch(self._chain, ticks, self._min_excitation(j), self._n)
             if restart is not None:
                 for st in self._stages:
                     st[j] = restart
@@ -407,17 +429,9 @@ class FaultIsolator:
 
     # ------------------------------------------------------------------ per tick
     def probe(self, t: float) -> Array:
-        """Probe torque (N m, k-vector) to add to the command: a square wave on the joints
-        announced free or locked, zero elsewhere."""
-        out = self._probe_out
-        out[:] = 0.0
+        """Probe torque (N m, k-vector) to add to the command (:func:`probe_torque`)."""
         period = self.settings.probe_period
-        if period > 0.0 and not self._healthy.all():
-            sign = 1.0 if (t % period) < 0.5 * period else -1.0
-            for j, m in enumerate(self.modes):
-                if m in (JointMode.FREE, JointMode.LOCKED, JointMode.PENDING):
-                    out[j] = sign * self._probe_amp[j]
-        return out
+        return probe_torque(self.modes, self._probe_amp, period, t, self._probe_out)
 
     def update(
         self, t: float, q: Array, qd: Array, r: Array, tau_filtered: Array, tau_prev: Array
@@ -461,11 +475,28 @@ class FaultIsolator:
         for j in range(self.k):
             mode = self.modes[j]
             if mode is JointMode.HEALTHY:
+                if j in self._watch and self._watched(
+                    j, float(e[j]), float(tau_prev[j]), float(qd[j])
+                ):
+                    continue
                 if self._count[j] >= s.confirm_ticks and self._n > s.warmup_ticks:
                     self._detect(j)
             else:
                 self._follow(j, float(e[j]), float(tau_prev[j]), float(qd[j]))
         return self.actuation
+
+    def _watched(self, j: int, e: float, tau_prev: float, qd: float) -> bool:
+        """Joint j on probation: free or degraded as soon as its fit says so (True), else the
+        probation goes on until the fit says healthy or its ticks are spent."""
+        s, watch = self.settings, self._watch[j]
+        sh = watch.add(tau_prev, e, qd)
+        if sh is None or sh > s.healthy_scale:
+            if sh is not None or watch.left <= 0:
+                del self._watch[j]
+            return False
+        self._fits[j], self._onset[j] = watch.fit, watch.start
+        self._set(j, *((JointMode.FREE, 0.0) if sh < s.free_scale else (JointMode.DEGRADED, sh)))
+        return True
 
     def _chain_response(self) -> ChainResponse:
         """The residual chain's impulse response over the history (built on first use)."""
