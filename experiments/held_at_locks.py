@@ -44,7 +44,7 @@ def _recorder(rows: list[dict[str, Any]]) -> Any:
             since = min(self._n - k0 - 1, n_h - 1)
             n = max(2, min(since, self.settings.lock_ticks))
             held = isolation.observed_hold(
-                self._e_hist[ticks, j], self._tau_hist[ticks, j], self._chain_response(), n
+                self._e_hist[ticks, j], self._tau_hist[ticks, j], self._response, n
             )
             rows.append(
                 {

@@ -563,13 +563,14 @@ def test_a_joint_stopped_after_an_early_onset_is_locked() -> None:
 def test_a_recovered_joint_restarts_its_residual_at_its_baseline() -> None:
     """A locked joint announced healthy again: the isolator's filter restarts at the joint's
     baseline and the observer is asked to restart there too; not with ``restart_on_recovery``
-    off, nor for a joint that was never failed."""
+    and ``recovery_probation`` off, nor for a joint that was never failed."""
     from ftc_opt.detection import FaultIsolator
 
     r = robot(ROBOT)
     k, dt = r.nq, 0.002
     for on in (True, False):
-        iso = FaultIsolator(r, IsolationSettings(restart_on_recovery=on), dt=dt)
+        settings = IsolationSettings(restart_on_recovery=on, recovery_probation=0)
+        iso = FaultIsolator(r, settings, dt=dt)
         res = np.full(k, 0.3)  # a steady model-error residual: the baseline follows it
         for i in range(800):
             iso.update(i * dt, r.home, np.zeros(k), res, np.zeros(k), np.zeros(k))
@@ -905,3 +906,51 @@ def test_a_still_joint_that_nothing_holds_is_not_taken_for_locked() -> None:
     assert blind.held_fraction == 0.0  # off by default
     assert _still_failure(0.0, blind)[-1] is JointMode.LOCKED
     assert _still_failure(2.0, blind)[-1] is JointMode.LOCKED
+
+
+def _brake_release(dead: bool, settings: IsolationSettings) -> list[tuple[int, JointMode]]:
+    """(tick, mode) decisions of an isolator fed a joint commanded 8 N m while healthy (the probe
+    while failed), braked still from tick 60 by a brake holding −6 N m, released at tick 150,
+    after which it moves at 0.5 rad/s with its actuator back (``dead`` False) or still without
+    it; the residual is the observer's recursion on τ_f, restarted where the isolator asks."""
+    from ftc_opt.detection import FaultIsolator
+
+    r = robot(ROBOT)
+    k, dt, j = r.nq, 0.002, 2
+    iso = FaultIsolator(r, settings, dt=dt)
+    a = settings.observer_gain * dt
+    q, qd = r.home.copy(), np.zeros(k)
+    res, tau = np.zeros(k), np.zeros(k)
+    for i in range(300):
+        iso.update(i * dt, q.copy(), qd.copy(), res.copy(), tau.copy(), tau.copy())
+        for joint, value in iso.restarts:  # what ObservedController has the observer do
+            res[joint] = value
+        iso.restarts.clear()
+        tau[:] = iso.probe((i + 1) * dt)  # the command of the coming period
+        if iso.modes[j] is JointMode.HEALTHY:
+            tau[j] = 8.0
+        if i >= 150:
+            qd[j] = 0.5
+            q[j] += 0.5 * dt
+        lost = 0.0 if i < 60 else (-6.0 - tau[j] if i < 150 else (-tau[j] if dead else 0.0))
+        res[j] += a * (lost - res[j])  # the residual at the next tick
+    return [(round(d.t / dt), d.mode) for d in iso.decisions if d.joint == j]
+
+
+def test_a_recovery_on_probation_is_not_detected_again_and_a_false_one_is_found() -> None:
+    """A brake released: without probation the decaying residual of the torque it held is
+    detected as a new fault (and the healthy joint announced free); on probation the restarted
+    residual shows nothing, and the recovery stands. A brake released on a dead actuator: on
+    probation the commands that do not act announce it free, without a new detection."""
+    base = IsolationSettings()
+    assert base.recovery_probation > 0
+    off = replace(base, recovery_probation=0)
+    lock = [(66, JointMode.PENDING), (71, JointMode.LOCKED), (151, JointMode.HEALTHY)]
+    assert _brake_release(False, base) == lock
+    again = _brake_release(False, off)
+    assert again[:3] == lock and again[3][1] is JointMode.PENDING and again[3][0] < 160
+    dead = _brake_release(True, base)
+    assert dead[:3] == lock and dead[3:] == [(dead[3][0], JointMode.FREE)]
+    assert dead[3][0] < 160
+    late = _brake_release(True, off)
+    assert late[3][1] is JointMode.PENDING and late[-1][1] is JointMode.FREE

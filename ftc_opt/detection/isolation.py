@@ -50,7 +50,10 @@ is asked of it) and then resolved:
   not locked: **free** when ŝ < ``free_scale``, **degraded**
   with scale ŝ when ŝ ≤ ``healthy_scale`` (ŝ keeps being refined, and the announced scale
   follows it in steps of ``scale_step``), and **healthy** again (a false detection, reported
-  as such) above;
+  as such) above; with ``absorb_false_detections`` the residual it saw becomes the joint's
+  baseline, since what it held was not the actuator's (a lasting model error, which the baseline
+  follows only while the residual is quiet, would otherwise be detected again at once, and
+  again);
 * with torque sensors and ``unheld_ticks`` > 0, a still joint whose sensor reads no held torque
   over the ticks since the onset is announced **free** already after ``unheld_ticks`` ticks if
   ŝ < ``free_scale`` (nothing holds it, so no brake does; any other ŝ waits for the lock
@@ -78,7 +81,14 @@ failure has its residual restarted at its baseline, the isolator's filter and th
 own recursion alike (:meth:`~.observer.MomentumObserver.restart`, which the
 :class:`~.controller.ObservedController` calls for :attr:`FaultIsolator.restarts`): the torque
 the brake held, or the failed actuator did not deliver, would otherwise decay through the
-observer's lag (1/K_O) and be detected again as a new fault.
+observer's lag (1/K_O) and be detected again as a new fault. With ``recovery_probation`` > 0
+ticks the restart is made and the recovered joint is on probation for as many ticks: e is then
+(s − 1) φ of the commands given since the recovery, which act if the actuator is back, and their
+fit (:class:`~.fit.RecoveryWatch`) announces the joint free or degraded as soon as the commands
+have excited it and ŝ says so, without a new detection; a recovery it confirms
+(ŝ > ``healthy_scale``) ends the probation. A released brake then leaves no decaying residual to
+be detected again as a new fault, and a free joint taken for locked, announced healthy when it
+moved, is found free once it is asked for torque, even below the detection threshold.
 
 Torque sensors. With joint torque sensors, the isolator reads the mismatch m = τ̃ − τ between the
 measured torque and the command of the period that just ended instead of the residual: (s − 1) τ
@@ -184,6 +194,7 @@ class IsolationSettings:
     recovery_grace: float = 0.0
     restart_on_recovery: bool = False
     recovery_probation: int = 50
+    absorb_false_detections: bool = True
     history: int = 100
 
     def __post_init__(self) -> None:
@@ -228,6 +239,7 @@ TORQUE_SENSOR_ISOLATION = IsolationSettings(
     threshold_velocity=0.0,
     baseline_time=1e6,
     unheld_ticks=3,
+    recovery_probation=0,
 )
 """Thresholds for the torque-sensor mismatch m = τ̃ − τ (N m): no model error reaches it, so the
 floor is the sensor noise (σ_τ = 0.05 N m through the residual filter, about 0.022 N m, times 7),
@@ -235,8 +247,9 @@ with 2 % of the command for a sensor's gain error, and no baseline (a time const
 there is no slow model error to absorb, and a baseline would absorb a brake's slowly growing
 torque instead and announce its release as a fault. A still joint whose sensor reads no held
 torque is announced free after 3 ticks (``unheld_ticks``, chosen on the `tuning` campaign:
-results/tuning/isolation_torque) instead of at the end of the lock window. The other settings
-are the observer's."""
+results/tuning/isolation_torque) instead of at the end of the lock window. No recovery
+probation: the mismatch has no memory, so a recovered joint's filter restarts from the newest
+reading (the probation was not judged with sensors). The other settings are the observer's."""
 
 
 def holds_torque(readings: Array, commands: Array, theta0: float) -> bool:
@@ -280,6 +293,23 @@ def stillness(qs: Array, span: float) -> tuple[float, int]:
     ref = float(qs[:m].mean())
     off = np.abs(qs - ref) >= span
     return abs(ref - float(qs[-m:].mean())), int(np.argmax(off)) if off.any() else len(qs)
+
+
+def lock_window(
+    q: Array, n: int, onset: int, s: IsolationSettings, dt: float
+) -> tuple[int, list[int], float, float, bool]:
+    """Of a joint whose positions ``q`` (rad) fill the history ring (tick i at row i mod its
+    length; n ticks seen, fault onset at tick ``onset``): the ticks since the onset, the rows of
+    the newest min(since, ``lock_ticks``), the drift over them, the last speed (rad/s), whether
+    it stopped within them and is waited for (``lock_wait``)."""
+    n_h = s.history
+    since = min(n - onset - 1, n_h - 1)
+    recent = [(n - 1 - i) % n_h for i in range(max(2, min(since, s.lock_ticks)))]
+    qs = q[recent]  # newest first
+    drift, run = stillness(qs, s.lock_span)
+    speed = abs(float(qs[0] - qs[1])) / dt
+    stopping = s.lock_wait > 0 and 3 <= run < len(qs) and speed <= s.move_speed
+    return since, recent, drift, speed, stopping and since < s.lock_ticks + s.lock_wait
 
 
 def probe_torque(
@@ -328,10 +358,12 @@ class FaultIsolator:
         chain = (self._a, self._b, s.residual_stages, self.velocity_filter, self.differenced)
         self._chain: ChainArgs = chain  # what a torque at a joint goes through to e
         self._theta0 = s.threshold_floor + s.threshold_per_tau_max * robot.tau_max
+        self.threshold_floor_per_joint = self._theta0  # θ₀, the threshold's absolute part, N m
+        self._min_exc = self._theta0**2 * 4.0  # Σ φ² a fit needs before its ŝ is used, N² m²
         self._probe_amp = s.probe_fraction * robot.tau_max
         self._baseline_rate = min(1.0, self.dt / s.baseline_time) if s.baseline_time > 0 else 1.0
         self._forget = math.exp(-self.dt / s.recovery_time) if s.recovery_time > 0 else 0.0
-        self._response: ChainResponse | None = None
+        self._response = ChainResponse(chain, s.history)  # its impulse response over the history
         self.reset()
 
     def reset(self) -> None:
@@ -367,11 +399,6 @@ class FaultIsolator:
 
     def _new_fit(self, forget: float = 1.0, friction: bool = True) -> ScaleFit:
         return ScaleFit(self._chain, forget, friction)
-
-    @property
-    def threshold_floor_per_joint(self) -> Array:
-        """θ₀ = floor + c_τ τ_max per joint (N m), the absolute part of the threshold."""
-        return self._theta0
 
     # ------------------------------------------------------------------ the announced actuation
     def _announce(self) -> None:
@@ -419,7 +446,7 @@ class FaultIsolator:
                 self.restarts.append((j, float(restart)))
             if recovered and self.settings.recovery_probation:
                 ticks = self.settings.recovery_probation
-                self._watch[j] = RecoveryWatch(self._chain, ticks, self._min_excitation(j), self._n)
+                self._watch[j] = RecoveryWatch(self._chain, ticks, float(self._min_exc[j]), self._n)
             if restart is not None:
                 for st in self._stages:
                     st[j] = restart
@@ -486,8 +513,7 @@ class FaultIsolator:
         return self.actuation
 
     def _watched(self, j: int, e: float, tau_prev: float, qd: float) -> bool:
-        """Joint j on probation: free or degraded as soon as its fit says so (True), else the
-        probation goes on until the fit says healthy or its ticks are spent."""
+        """Joint j on probation: free or degraded (True) as soon as its fit says so."""
         s, watch = self.settings, self._watch[j]
         sh = watch.add(tau_prev, e, qd)
         if sh is None or sh > s.healthy_scale:
@@ -497,11 +523,6 @@ class FaultIsolator:
         self._fits[j], self._onset[j] = watch.fit, watch.start
         self._set(j, *((JointMode.FREE, 0.0) if sh < s.free_scale else (JointMode.DEGRADED, sh)))
         return True
-
-    def _chain_response(self) -> ChainResponse:
-        """The residual chain's impulse response over the history (built on first use)."""
-        self._response = self._response or ChainResponse(self._chain, self.settings.history)
-        return self._response
 
     def _detect(self, j: int) -> None:
         """Fault at joint j: find the onset (module docstring, "Onset"), fit ŝ from it,
@@ -518,7 +539,7 @@ class FaultIsolator:
         rows = np.arange(first, self._n) % n_h
         offsets = np.arange(start + max(1, back // 2) - first)  # k₀ − first per candidate
         fit = self._new_fit()
-        k0 = first + self._chain_response().best_onset(
+        k0 = first + self._response.best_onset(
             self._e_hist[rows, j], self._tau_hist[rows, j], self._qd_hist[rows, j], offsets, fit
         )
         self._fits[j] = fit
@@ -534,13 +555,10 @@ class FaultIsolator:
             n_h, k0 = self.settings.history, int(self._onset[j])
             ticks = np.arange(max(k0, self._n - n_h + 1), self._n) % n_h  # oldest first
             e, tau = self._e_hist[ticks, j], self._tau_hist[ticks, j]
-            held = observed_hold(e, tau, self._chain_response(), len(rows))
+            held = observed_hold(e, tau, self._response, len(rows))
             return abs(held) > self.settings.held_fraction * float(self._theta0[j])
         tau = self._tau_hist[rows, j]
         return holds_torque(self._r_hist[rows, j] + tau, tau, float(self._theta0[j]))
-
-    def _min_excitation(self, j: int) -> float:
-        return float(self._theta0[j] ** 2) * 4.0
 
     def _settle(
         self,
@@ -558,7 +576,7 @@ class FaultIsolator:
             if drift < s.lock_span and self._holds_torque(j, recent):
                 self._set(j, JointMode.LOCKED)
                 return
-        sh = fit.scale(self._min_excitation(j)) if fit is not None else None
+        sh = fit.scale(float(self._min_exc[j])) if fit is not None else None
         if sh is None or sh < s.free_scale:
             if self.modes[j] is not JointMode.FREE:
                 self._set(j, JointMode.FREE, 0.0)
@@ -566,20 +584,9 @@ class FaultIsolator:
             self._set(j, JointMode.DEGRADED, min(sh, 1.0))
         else:
             self.false_detections += 1
+            if s.absorb_false_detections:  # the excursion was not the actuator's: model error
+                self.baseline[j] = self.residual[j]
             self._set(j, JointMode.HEALTHY)
-
-    def _window(self, j: int) -> tuple[int, list[int], float, float, bool]:
-        """Ticks since joint j's onset, the rows of the newest min(since, ``lock_ticks``), the
-        drift over them, the last speed, whether it stopped within them and is waited for."""
-        s = self.settings
-        n_h = s.history
-        since = min(self._n - int(self._onset[j]) - 1, n_h - 1)
-        recent = [(self._n - 1 - i) % n_h for i in range(max(2, min(since, s.lock_ticks)))]
-        qs = self._q_hist[recent, j]  # newest first
-        drift, run = stillness(qs, s.lock_span)
-        speed = abs(float(qs[0] - qs[1])) / self.dt
-        stopping = s.lock_wait > 0 and 3 <= run < len(qs) and speed <= s.move_speed
-        return since, recent, drift, speed, stopping and since < s.lock_ticks + s.lock_wait
 
     def _follow(self, j: int, e: float, tau_prev: float, qd: float) -> None:
         s = self.settings
@@ -591,7 +598,9 @@ class FaultIsolator:
         if mode is JointMode.PENDING:
             if self._n - int(self._onset[j]) - 1 < 2:  # ticks after the onset
                 return
-            since, recent, drift, speed, stopping = self._window(j)
+            since, recent, drift, speed, stopping = lock_window(
+                self._q_hist[:, j], self._n, int(self._onset[j]), s, self.dt
+            )
             if stopping or (
                 drift <= s.move_span and speed <= s.move_speed and since < s.lock_ticks
             ):
@@ -600,7 +609,7 @@ class FaultIsolator:
                 # resolved again later)
                 n = s.unheld_ticks
                 if self.torque_sensing and 0 < n <= since and not self._holds_torque(j, recent):
-                    sh = fit.scale(self._min_excitation(j)) if fit is not None else None
+                    sh = fit.scale(float(self._min_exc[j])) if fit is not None else None
                     if sh is None or sh < s.free_scale:
                         self._set(j, JointMode.FREE, 0.0)
                         self._provisional.add(j)
@@ -608,7 +617,7 @@ class FaultIsolator:
             self._settle(j, fit, since, recent, drift, speed)
             return
         if mode is JointMode.DEGRADED:
-            sh = fit.scale(self._min_excitation(j)) if fit is not None else None
+            sh = fit.scale(float(self._min_exc[j])) if fit is not None else None
             if sh is None:
                 return
             if sh > s.healthy_scale:
@@ -619,7 +628,9 @@ class FaultIsolator:
                 self._set(j, JointMode.DEGRADED, sh)
             return
         if j in self._provisional:  # free before the lock window ended: resolved as if pending
-            since, recent, drift, speed, stopping = self._window(j)
+            since, recent, drift, speed, stopping = lock_window(
+                self._q_hist[:, j], self._n, int(self._onset[j]), s, self.dt
+            )
             if since >= s.lock_ticks and not stopping:
                 self._provisional.discard(j)
                 self._settle(j, fit, since, recent, drift, speed)
