@@ -193,7 +193,7 @@ class IsolationSettings:
     recovery_ticks: int = 10
     recovery_grace: float = 0.0
     restart_on_recovery: bool = False
-    recovery_probation: int = 50
+    recovery_probation: int = 0
     absorb_false_detections: bool = True
     history: int = 100
 
