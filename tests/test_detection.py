@@ -938,13 +938,14 @@ def _brake_release(dead: bool, settings: IsolationSettings) -> list[tuple[int, J
 
 
 def test_a_recovery_on_probation_is_not_detected_again_and_a_false_one_is_found() -> None:
-    """A brake released: without probation the decaying residual of the torque it held is
-    detected as a new fault (and the healthy joint announced free); on probation the restarted
-    residual shows nothing, and the recovery stands. A brake released on a dead actuator: on
-    probation the commands that do not act announce it free, without a new detection."""
-    base = IsolationSettings()
-    assert base.recovery_probation > 0
-    off = replace(base, recovery_probation=0)
+    """A brake released: without probation (the default) the decaying residual of the torque
+    it held is detected as a new fault (and the healthy joint announced free); on probation the
+    restarted residual shows nothing, and the recovery stands. A brake released on a dead
+    actuator: on probation the commands that do not act announce it free, without a new
+    detection."""
+    off = IsolationSettings()
+    assert off.recovery_probation == 0
+    base = replace(off, recovery_probation=50)
     lock = [(66, JointMode.PENDING), (71, JointMode.LOCKED), (151, JointMode.HEALTHY)]
     assert _brake_release(False, base) == lock
     again = _brake_release(False, off)
@@ -954,3 +955,38 @@ def test_a_recovery_on_probation_is_not_detected_again_and_a_false_one_is_found(
     assert dead[3][0] < 160
     late = _brake_release(True, off)
     assert late[3][1] is JointMode.PENDING and late[-1][1] is JointMode.FREE
+
+
+def _lasting_offset(settings: IsolationSettings) -> list[tuple[int, JointMode]]:
+    """(tick, mode) decisions of an isolator fed a healthy joint moving at 0.3 rad/s, commanded
+    8 N m, whose residual takes a lasting 5 N m from tick 60 on (a model error the commands do
+    not explain: no fraction of them, so every detection is judged false)."""
+    from ftc_opt.detection import FaultIsolator
+
+    r = robot(ROBOT)
+    k, dt, j = r.nq, 0.002, 2
+    iso = FaultIsolator(r, settings, dt=dt)
+    a = settings.observer_gain * dt
+    q, qd = r.home.copy(), np.zeros(k)
+    qd[j] = 0.3
+    res, tau = np.zeros(k), np.zeros(k)
+    for i in range(300):
+        q[j] += 0.3 * dt
+        iso.update(i * dt, q.copy(), qd.copy(), res.copy(), tau.copy(), tau.copy())
+        tau[:] = iso.probe((i + 1) * dt)
+        if iso.modes[j] is JointMode.HEALTHY:
+            tau[j] = 8.0
+        res[j] += a * ((5.0 if i >= 60 else 0.0) - res[j])
+    return [(round(d.t / dt), d.mode) for d in iso.decisions if d.joint == j]
+
+
+def test_a_false_detection_takes_its_residual_as_the_baseline() -> None:
+    """A lasting offset above the threshold: with absorb_false_detections, judged a false
+    detection once, then absorbed into the baseline; without it, detected again every few
+    ticks."""
+    s = replace(IsolationSettings(), absorb_false_detections=True)
+    once = _lasting_offset(s)
+    assert [m for _, m in once] == [JointMode.PENDING, JointMode.HEALTHY], once
+    assert not IsolationSettings().absorb_false_detections  # off by default
+    again = _lasting_offset(replace(s, absorb_false_detections=False))
+    assert len(again) > 20 and {m for _, m in again} == {JointMode.PENDING, JointMode.HEALTHY}

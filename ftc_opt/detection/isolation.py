@@ -50,10 +50,10 @@ is asked of it) and then resolved:
   not locked: **free** when ŝ < ``free_scale``, **degraded**
   with scale ŝ when ŝ ≤ ``healthy_scale`` (ŝ keeps being refined, and the announced scale
   follows it in steps of ``scale_step``), and **healthy** again (a false detection, reported
-  as such) above; with ``absorb_false_detections`` the residual it saw becomes the joint's
-  baseline, since what it held was not the actuator's (a lasting model error, which the baseline
-  follows only while the residual is quiet, would otherwise be detected again at once, and
-  again);
+  as such) above; with ``absorb_false_detections`` (off by default) the residual it saw becomes
+  the joint's baseline, since what it held was not the actuator's (a lasting model error, which
+  the baseline follows only while the residual is quiet, is otherwise detected again at once,
+  and again);
 * with torque sensors and ``unheld_ticks`` > 0, a still joint whose sensor reads no held torque
   over the ticks since the onset is announced **free** already after ``unheld_ticks`` ticks if
   ŝ < ``free_scale`` (nothing holds it, so no brake does; any other ŝ waits for the lock
@@ -71,24 +71,24 @@ small matrix products, a bounded cost), and the kept fit's chains are set to the
 from k₀ (again from the impulse response), so that it continues tick by tick.
 
 Recovery. A joint announced free or locked is *probed*: the controller's command there (zero) is
-replaced by a square wave of amplitude ``probe_fraction`` τ_max,j and period ``probe_period``,
-which a failed actuator does not deliver, so it costs nothing while the joint is failed. Its
-response, fitted as above with forgetting over ``recovery_time``, gives ŝ ≈ 0 while failed and
-≈ 1 once the actuator is back: healthy again after ``recovery_ticks`` ticks in a row with
-ŝ > ``recovery_scale``. A locked joint that moves again (released brake)
-is healthy again at once. With ``restart_on_recovery``, a joint announced healthy again after a
-failure has its residual restarted at its baseline, the isolator's filter and the observer's
-own recursion alike (:meth:`~.observer.MomentumObserver.restart`, which the
-:class:`~.controller.ObservedController` calls for :attr:`FaultIsolator.restarts`): the torque
-the brake held, or the failed actuator did not deliver, would otherwise decay through the
-observer's lag (1/K_O) and be detected again as a new fault. With ``recovery_probation`` > 0
-ticks the restart is made and the recovered joint is on probation for as many ticks: e is then
-(s − 1) φ of the commands given since the recovery, which act if the actuator is back, and their
-fit (:class:`~.fit.RecoveryWatch`) announces the joint free or degraded as soon as the commands
-have excited it and ŝ says so, without a new detection; a recovery it confirms
-(ŝ > ``healthy_scale``) ends the probation. A released brake then leaves no decaying residual to
-be detected again as a new fault, and a free joint taken for locked, announced healthy when it
-moved, is found free once it is asked for torque, even below the detection threshold.
+replaced by a square wave of amplitude ``probe_fraction`` τ_max,j and period ``probe_period``, which
+a failed actuator does not deliver, so it costs nothing while the joint is failed. Its response,
+fitted as above with forgetting over ``recovery_time``, gives ŝ ≈ 0 while failed and ≈ 1 once the
+actuator is back: healthy again after ``recovery_ticks`` ticks in a row with ŝ > ``recovery_scale``.
+A locked joint that moves again (released brake) is healthy again at once. With
+``restart_on_recovery``, a joint announced healthy again after a failure has its residual restarted
+at its baseline, the isolator's filter and the observer's own recursion alike
+(:meth:`~.observer.MomentumObserver.restart`, which the :class:`~.controller.ObservedController`
+calls for :attr:`FaultIsolator.restarts`): the torque the brake held, or the failed actuator did not
+deliver, would otherwise decay through the observer's lag (1/K_O) and be detected again as a new
+fault. With ``recovery_probation`` > 0 (off by default) ticks the restart is made and the recovered
+joint is on probation for as many ticks: e is then (s − 1) φ of the commands given since the
+recovery, which act if the actuator is back, and their fit (:class:`~.fit.RecoveryWatch`) announces
+the joint free or degraded as soon as the commands have excited it and ŝ says so, without a new
+detection; a recovery it confirms (ŝ > ``healthy_scale``) ends the probation. A released brake then
+leaves no decaying residual to be detected again as a new fault, and a free joint taken for locked,
+announced healthy when it moved, is found free once it is asked for torque, even below the detection
+threshold.
 
 Torque sensors. With joint torque sensors, the isolator reads the mismatch m = τ̃ − τ between the
 measured torque and the command of the period that just ended instead of the residual: (s − 1) τ
@@ -194,7 +194,7 @@ class IsolationSettings:
     recovery_grace: float = 0.0
     restart_on_recovery: bool = False
     recovery_probation: int = 0
-    absorb_false_detections: bool = True
+    absorb_false_detections: bool = False
     history: int = 100
 
     def __post_init__(self) -> None:
@@ -240,6 +240,7 @@ TORQUE_SENSOR_ISOLATION = IsolationSettings(
     baseline_time=1e6,
     unheld_ticks=3,
     recovery_probation=0,
+    absorb_false_detections=False,
 )
 """Thresholds for the torque-sensor mismatch m = τ̃ − τ (N m): no model error reaches it, so the
 floor is the sensor noise (σ_τ = 0.05 N m through the residual filter, about 0.022 N m, times 7),
@@ -248,8 +249,9 @@ there is no slow model error to absorb, and a baseline would absorb a brake's sl
 torque instead and announce its release as a fault. A still joint whose sensor reads no held
 torque is announced free after 3 ticks (``unheld_ticks``, chosen on the `tuning` campaign:
 results/tuning/isolation_torque) instead of at the end of the lock window. No recovery
-probation: the mismatch has no memory, so a recovered joint's filter restarts from the newest
-reading (the probation was not judged with sensors). The other settings are the observer's."""
+probation, and a false detection leaves the baseline alone: the mismatch has no memory and no
+model error, so a recovered joint's filter restarts from the newest reading (neither rule was
+judged with sensors). The other settings are the observer's."""
 
 
 def holds_torque(readings: Array, commands: Array, theta0: float) -> bool:
