@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import copy
 import functools
+from collections.abc import Callable
 from dataclasses import replace
 
 import mujoco
@@ -872,27 +873,45 @@ def test_observed_hold_is_the_brake_torque() -> None:
     assert abs(e_locked[-10:].mean() + response.T[:12, :12].dot(tau)[-10:].mean()) < 0.8 * lam
 
 
-def _still_failure(held: float, settings: IsolationSettings) -> list[JointMode]:
-    """Modes of an isolator fed a joint that never moves, commanded 8 N m until it is detected
-    (then the probe), whose actuator stops acting at tick 60 while ``held`` N m hold it: the
-    residual is the observer's recursion on τ_f = held − τ (a free joint that nothing pulls:
-    held = 0; a brake: its torque)."""
+def _synthetic_joint(
+    settings: IsolationSettings,
+    ticks: int,
+    lost: Callable[[int, float], float],
+    speed: Callable[[int], float] = lambda i: 0.0,
+) -> list[tuple[int, JointMode]]:
+    """(tick, mode) decisions of an isolator fed one joint (humanoid_arm's shoulder yaw) moving
+    at ``speed(i)`` rad/s, commanded 8 N m while announced healthy and the probe otherwise, whose
+    unexplained torque over the period after tick i is ``lost(i, command)`` (N m): the residual
+    is the observer's recursion on it, restarted where the isolator asks (as
+    :class:`ObservedController` has the observer do)."""
     from ftc_opt.detection import FaultIsolator
 
     r = robot(ROBOT)
     k, dt, j = r.nq, 0.002, 2
     iso = FaultIsolator(r, settings, dt=dt)
     a = settings.observer_gain * dt
-    q, zeros = r.home.copy(), np.zeros(k)
+    q, qd = r.home.copy(), np.zeros(k)
     res, tau = np.zeros(k), np.zeros(k)
-    for i in range(200):
-        iso.update(i * dt, q.copy(), zeros, res.copy(), tau.copy(), tau.copy())
+    for i in range(ticks):
+        iso.update(i * dt, q.copy(), qd.copy(), res.copy(), tau.copy(), tau.copy())
+        for joint, value in iso.restarts:
+            res[joint] = value
+        iso.restarts.clear()
         tau[:] = iso.probe((i + 1) * dt)  # the command of the coming period
         if iso.modes[j] is JointMode.HEALTHY:
             tau[j] = 8.0
-        lost = held - tau[j] if i >= 60 else 0.0
-        res[j] += a * (lost - res[j])  # the residual at the next tick
-    return [d.mode for d in iso.decisions if d.joint == j]
+        qd[j] = speed(i)
+        q[j] += qd[j] * dt
+        res[j] += a * (lost(i, float(tau[j])) - res[j])  # the residual at the next tick
+    return [(round(d.t / dt), d.mode) for d in iso.decisions if d.joint == j]
+
+
+def _still_failure(held: float, settings: IsolationSettings) -> list[JointMode]:
+    """Modes of a joint that never moves whose actuator stops acting at tick 60 while ``held``
+    N m hold it: τ_f = held − τ (a free joint that nothing pulls: held = 0; a brake: its
+    torque)."""
+    decisions = _synthetic_joint(settings, 200, lambda i, tau: held - tau if i >= 60 else 0.0)
+    return [m for _, m in decisions]
 
 
 def test_a_still_joint_that_nothing_holds_is_not_taken_for_locked() -> None:
@@ -909,32 +928,13 @@ def test_a_still_joint_that_nothing_holds_is_not_taken_for_locked() -> None:
 
 
 def _brake_release(dead: bool, settings: IsolationSettings) -> list[tuple[int, JointMode]]:
-    """(tick, mode) decisions of an isolator fed a joint commanded 8 N m while healthy (the probe
-    while failed), braked still from tick 60 by a brake holding −6 N m, released at tick 150,
-    after which it moves at 0.5 rad/s with its actuator back (``dead`` False) or still without
-    it; the residual is the observer's recursion on τ_f, restarted where the isolator asks."""
-    from ftc_opt.detection import FaultIsolator
+    """A joint braked still from tick 60 by a brake holding −6 N m, released at tick 150, after
+    which it moves at 0.5 rad/s with its actuator back (``dead`` False) or still without it."""
 
-    r = robot(ROBOT)
-    k, dt, j = r.nq, 0.002, 2
-    iso = FaultIsolator(r, settings, dt=dt)
-    a = settings.observer_gain * dt
-    q, qd = r.home.copy(), np.zeros(k)
-    res, tau = np.zeros(k), np.zeros(k)
-    for i in range(300):
-        iso.update(i * dt, q.copy(), qd.copy(), res.copy(), tau.copy(), tau.copy())
-        for joint, value in iso.restarts:  # what ObservedController has the observer do
-            res[joint] = value
-        iso.restarts.clear()
-        tau[:] = iso.probe((i + 1) * dt)  # the command of the coming period
-        if iso.modes[j] is JointMode.HEALTHY:
-            tau[j] = 8.0
-        if i >= 150:
-            qd[j] = 0.5
-            q[j] += 0.5 * dt
-        lost = 0.0 if i < 60 else (-6.0 - tau[j] if i < 150 else (-tau[j] if dead else 0.0))
-        res[j] += a * (lost - res[j])  # the residual at the next tick
-    return [(round(d.t / dt), d.mode) for d in iso.decisions if d.joint == j]
+    def lost(i: int, tau: float) -> float:
+        return 0.0 if i < 60 else (-6.0 - tau if i < 150 else (-tau if dead else 0.0))
+
+    return _synthetic_joint(settings, 300, lost, lambda i: 0.5 if i >= 150 else 0.0)
 
 
 def test_a_recovery_on_probation_is_not_detected_again_and_a_false_one_is_found() -> None:
@@ -958,26 +958,10 @@ def test_a_recovery_on_probation_is_not_detected_again_and_a_false_one_is_found(
 
 
 def _lasting_offset(settings: IsolationSettings) -> list[tuple[int, JointMode]]:
-    """(tick, mode) decisions of an isolator fed a healthy joint moving at 0.3 rad/s, commanded
-    8 N m, whose residual takes a lasting 5 N m from tick 60 on (a model error the commands do
-    not explain: no fraction of them, so every detection is judged false)."""
-    from ftc_opt.detection import FaultIsolator
-
-    r = robot(ROBOT)
-    k, dt, j = r.nq, 0.002, 2
-    iso = FaultIsolator(r, settings, dt=dt)
-    a = settings.observer_gain * dt
-    q, qd = r.home.copy(), np.zeros(k)
-    qd[j] = 0.3
-    res, tau = np.zeros(k), np.zeros(k)
-    for i in range(300):
-        q[j] += 0.3 * dt
-        iso.update(i * dt, q.copy(), qd.copy(), res.copy(), tau.copy(), tau.copy())
-        tau[:] = iso.probe((i + 1) * dt)
-        if iso.modes[j] is JointMode.HEALTHY:
-            tau[j] = 8.0
-        res[j] += a * ((5.0 if i >= 60 else 0.0) - res[j])
-    return [(round(d.t / dt), d.mode) for d in iso.decisions if d.joint == j]
+    """A healthy joint moving at 0.3 rad/s whose residual takes a lasting 5 N m from tick 60 on
+    (a model error the commands do not explain: no fraction of them, so every detection is
+    judged false)."""
+    return _synthetic_joint(settings, 300, lambda i, tau: 5.0 if i >= 60 else 0.0, lambda i: 0.3)
 
 
 def test_a_false_detection_takes_its_residual_as_the_baseline() -> None:
