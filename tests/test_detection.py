@@ -974,3 +974,25 @@ def test_a_false_detection_takes_its_residual_as_the_baseline() -> None:
     assert not IsolationSettings().absorb_false_detections  # off by default
     again = _lasting_offset(replace(s, absorb_false_detections=False))
     assert len(again) > 20 and {m for _, m in again} == {JointMode.PENDING, JointMode.HEALTHY}
+
+
+def test_lock_window_waits_only_for_a_joint_still_over_three_samples() -> None:
+    """A joint is waited for when its newest three samples (and its last encoder difference) are
+    still and an older one of the window is not; two still samples are not enough (one could be
+    a joint passing through a turning point)."""
+    from ftc_opt.detection.isolation import lock_window
+
+    s, dt = IsolationSettings(), 0.002
+    n, onset = 200, 187  # 12 ticks since the onset: a whole window of lock_ticks samples
+
+    def window(newest_first: list[float]) -> tuple[int, list[int], float, float, bool]:
+        q = np.zeros(s.history)
+        for i, v in enumerate(newest_first):
+            q[(n - 1 - i) % s.history] = v
+        return lock_window(q, n, onset, s, dt)
+
+    moved = [1e-3] * 10
+    since, rows, _, speed, stopping = window([0.0, 0.0, 0.0, *moved[:7]])
+    assert since == 12 and len(rows) == s.lock_ticks and speed == 0.0 and stopping
+    assert not window([0.0, 0.0, 3e-4, *moved[:7]])[4]  # a still run of 2
+    assert not window([0.0] * 10)[4]  # still over the whole window: nothing to wait for
