@@ -4,7 +4,7 @@ Every `tuning` episode (seed 1, never `standard`) of the kept isolator's campaig
 (``results/tuning/isolation_lock/lock_wait_observer``) with a locked announcement is run again
 with the observer and the default isolator; the run must give the committed log digest. At each
 locked announcement the torque the observer saw holding the joint over its lock window,
-λ̂ = :func:`~ftc_opt.detection.isolation.observed_hold` on the same ticks as the isolator's
+λ̂ = :func:`~ftc_opt.detection.isolation.held_since_onset` on the same ticks as the isolator's
 held-torque test, is recorded with the joint's θ₀ and the joint's true mode at that time
 (``free``, ``locked``, ``degraded``, or none: a healthy joint).
 
@@ -20,8 +20,6 @@ import argparse
 import json
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 from ftc_opt import atomic
 from ftc_opt.app.campaign.episode import campaign_robot, run_campaign_episode
@@ -39,13 +37,10 @@ def _recorder(rows: list[dict[str, Any]]) -> Any:
 
     def _set(self: isolation.FaultIsolator, j: int, mode: Any, scale: float = 1.0) -> None:
         if mode is isolation.JointMode.LOCKED:
-            n_h, k0 = self.settings.history, int(self._onset[j])
-            ticks = np.arange(max(k0, self._n - n_h + 1), self._n) % n_h
-            since = min(self._n - k0 - 1, n_h - 1)
-            n = max(2, min(since, self.settings.lock_ticks))
-            held = isolation.observed_hold(
-                self._e_hist[ticks, j], self._tau_hist[ticks, j], self._response, n
-            )
+            k0, s = int(self._onset[j]), self.settings
+            _, recent, *_ = isolation.lock_window(self._q_hist[:, j], self._n, k0, s, self.dt)
+            e, tau = self._e_hist[:, j], self._tau_hist[:, j]
+            held = isolation.held_since_onset(e, tau, self._n, k0, self._response, len(recent))
             rows.append(
                 {
                     "t": round(self._t, 6),

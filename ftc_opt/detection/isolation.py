@@ -40,10 +40,8 @@ is asked of it) and then resolved:
   ``held_fraction`` θ₀ (a locked joint's actuator applies nothing, so e = λ ψ − φ with ψ a
   unit step and φ the commands since the onset through the residual's chain, while a free
   joint that nothing pulls, at a posture where gravity and the coupling balance, gives
-  e = −φ: :func:`observed_hold`); a still joint that nothing held is resolved by ŝ below.
-  Off by default: on the tuning campaign 0.15 isolated 7 more free failures, but 2 fewer
-  locked ones (a brake holding 0.1-0.3 N m) and one episode fewer survived (a free joint its
-  gearbox's 4.4 N m of friction held, which the locked model had kept);
+  e = −φ: :func:`observed_hold`); a still joint that nothing held is resolved by ŝ below
+  (off by default: docs/detection.md);
 * as soon as it is seen moving after the onset (a drift of more than ``move_span`` rad over
   those ticks, or a last encoder difference faster than ``move_speed`` rad/s; a joint that has
   stopped since is waited for as above), or after ``lock_ticks`` ticks (and the wait) if it is
@@ -51,9 +49,8 @@ is asked of it) and then resolved:
   with scale ŝ when ŝ ≤ ``healthy_scale`` (ŝ keeps being refined, and the announced scale
   follows it in steps of ``scale_step``), and **healthy** again (a false detection, reported
   as such) above; with ``absorb_false_detections`` (off by default) the residual it saw becomes
-  the joint's baseline, since what it held was not the actuator's (a lasting model error, which
-  the baseline follows only while the residual is quiet, is otherwise detected again at once,
-  and again);
+  the baseline (a lasting model error, which the baseline follows only while it is quiet, is
+  otherwise detected again at once, and again);
 * with torque sensors and ``unheld_ticks`` > 0, a still joint whose sensor reads no held torque
   over the ticks since the onset is announced **free** already after ``unheld_ticks`` ticks if
   ŝ < ``free_scale`` (nothing holds it, so no brake does; any other ŝ waits for the lock
@@ -81,14 +78,10 @@ at its baseline, the isolator's filter and the observer's own recursion alike
 (:meth:`~.observer.MomentumObserver.restart`, which the :class:`~.controller.ObservedController`
 calls for :attr:`FaultIsolator.restarts`): the torque the brake held, or the failed actuator did not
 deliver, would otherwise decay through the observer's lag (1/K_O) and be detected again as a new
-fault. With ``recovery_probation`` > 0 (off by default) ticks the restart is made and the recovered
-joint is on probation for as many ticks: e is then (s − 1) φ of the commands given since the
-recovery, which act if the actuator is back, and their fit (:class:`~.fit.RecoveryWatch`) announces
-the joint free or degraded as soon as the commands have excited it and ŝ says so, without a new
-detection; a recovery it confirms (ŝ > ``healthy_scale``) ends the probation. A released brake then
-leaves no decaying residual to be detected again as a new fault, and a free joint taken for locked,
-announced healthy when it moved, is found free once it is asked for torque, even below the detection
-threshold.
+fault. With ``recovery_probation`` > 0 (off by default) ticks the restart is made and the joint is
+on probation that long: a fit of the commands given since (:class:`~.fit.RecoveryWatch`), which act
+if the actuator is back, announces it free or degraded as soon as they excite it and ŝ says so,
+without a new detection, and ends when ŝ > ``healthy_scale``.
 
 Torque sensors. With joint torque sensors, the isolator reads the mismatch m = τ̃ − τ between the
 measured torque and the command of the period that just ended instead of the residual: (s − 1) τ
@@ -287,6 +280,17 @@ def observed_hold(e: Array, tau: Array, response: ChainResponse, n: int) -> floa
     return float(step @ held) / norm if norm > 0.0 else 0.0  # 0: a chain that passes nothing
 
 
+def held_since_onset(
+    e: Array, tau: Array, n_seen: int, onset: int, response: ChainResponse, n: int
+) -> float:
+    """:func:`observed_hold` of the ticks since the ``onset`` (the whole ring if older: the chain
+    has forgotten earlier commands) of a residual ``e`` and commands ``tau`` in the history ring
+    (tick i at row i mod its length, ``n_seen`` ticks seen)."""
+    n_h = len(e)
+    ticks = np.arange(max(onset, n_seen - n_h + 1), n_seen) % n_h  # oldest first
+    return observed_hold(e[ticks], tau[ticks], response, n)
+
+
 def stillness(qs: Array, span: float) -> tuple[float, int]:
     """Of a joint's positions ``qs`` (rad, newest first): the drift, |mean of the newest three −
     mean of the oldest three| (fewer in short windows; the means average encoder noise), and the
@@ -459,7 +463,7 @@ class FaultIsolator:
     # ------------------------------------------------------------------ per tick
     def probe(self, t: float) -> Array:
         """Probe torque (N m, k-vector) to add to the command (:func:`probe_torque`)."""
-        period = self.settings.probe_period
+        period = 0.0 if self._healthy.all() else self.settings.probe_period  # no loop then
         return probe_torque(self.modes, self._probe_amp, period, t, self._probe_out)
 
     def update(
@@ -554,10 +558,8 @@ class FaultIsolator:
         if not self.torque_sensing:
             if self.settings.held_fraction <= 0.0:
                 return True  # no evidence asked for
-            n_h, k0 = self.settings.history, int(self._onset[j])
-            ticks = np.arange(max(k0, self._n - n_h + 1), self._n) % n_h  # oldest first
-            e, tau = self._e_hist[ticks, j], self._tau_hist[ticks, j]
-            held = observed_hold(e, tau, self._response, len(rows))
+            e, tau, k0 = self._e_hist[:, j], self._tau_hist[:, j], int(self._onset[j])
+            held = held_since_onset(e, tau, self._n, k0, self._response, len(rows))
             return abs(held) > self.settings.held_fraction * float(self._theta0[j])
         tau = self._tau_hist[rows, j]
         return holds_torque(self._r_hist[rows, j] + tau, tau, float(self._theta0[j]))
