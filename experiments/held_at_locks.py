@@ -4,7 +4,7 @@ Every `tuning` episode (seed 1, never `standard`) of the kept isolator's campaig
 (``results/tuning/isolation_lock/lock_wait_observer``) with a locked announcement is run again
 with the observer and the default isolator; the run must give the committed log digest. At each
 locked announcement the torque the observer saw holding the joint over its lock window,
-λ̂ = :func:`~ftc_opt.detection.isolation.held_since_onset` on the same ticks as the isolator's
+λ̂ = :func:`~ftc_opt.detection.evidence.held_since_onset` on the same ticks as the isolator's
 held-torque test, is recorded with the joint's θ₀ and the joint's true mode at that time
 (``free``, ``locked``, ``degraded``, or none: a healthy joint).
 
@@ -26,7 +26,7 @@ from ftc_opt.app.campaign.episode import campaign_robot, run_campaign_episode
 from ftc_opt.app.provenance import provenance
 from ftc_opt.campaign import distribution as dist
 from ftc_opt.campaign.sampling import sample_scenario
-from ftc_opt.detection import isolation
+from ftc_opt.detection import evidence, isolation
 
 FRACTIONS = (0.15, 0.3)
 
@@ -40,7 +40,7 @@ def _recorder(rows: list[dict[str, Any]]) -> Any:
             k0, s = int(self._onset[j]), self.settings
             _, recent, *_ = isolation.lock_window(self._q_hist[:, j], self._n, k0, s, self.dt)
             e, tau = self._e_hist[:, j], self._tau_hist[:, j]
-            held = isolation.held_since_onset(e, tau, self._n, k0, self._response, len(recent))
+            held = evidence.held_since_onset(e, tau, self._n, k0, self._response, len(recent))
             rows.append(
                 {
                     "t": round(self._t, 6),

@@ -627,7 +627,7 @@ def test_held_torque_is_what_the_actuator_does_not_explain() -> None:
     mean alone (0.21 N m) is far above θ₀/√n, but nothing is held; a brake's 0.3 N m is held
     whatever is commanded, and so is a brake's stopping impulse, which no line fits; with a
     steady command the mean decides."""
-    from ftc_opt.detection.isolation import holds_torque
+    from ftc_opt.detection.evidence import holds_torque
 
     theta0 = 0.15
     rng = np.random.default_rng(3)
@@ -856,8 +856,8 @@ def test_observed_hold_is_the_brake_torque() -> None:
     impulse-response matrix observed_hold uses): a locked joint (its actuator applies nothing,
     the brake λ) gives λ from the first ticks after the onset on, whatever was commanded; a
     free one nothing."""
+    from ftc_opt.detection.evidence import observed_hold
     from ftc_opt.detection.fit import ChainResponse, ResidualChain
-    from ftc_opt.detection.isolation import observed_hold
 
     chain = (100.0 * 0.002, 1.0 - np.exp(-0.002 / 0.005), 1, 0.0, False)
     rng = np.random.default_rng(7)

@@ -7,6 +7,10 @@
                                          residual r ≈ unexplained joint torque
 :mod:`~ftc_opt.detection.isolation`      :class:`FaultIsolator`: per joint healthy / free /
                                          locked / degraded (with scale), recovery by probing
+:mod:`~ftc_opt.detection.evidence`       the held torque and the stillness a joint's recorded
+                                         ticks show (the isolator's locked test)
+:mod:`~ftc_opt.detection.fit`            the delivered torque fraction ŝ, least squares
+                                         through the residual's filter chain
 :mod:`~ftc_opt.detection.controller`     :class:`ObservedController`: any controller driven by
                                          the estimated actuation instead of the oracle's
 =======================================  ===================================================

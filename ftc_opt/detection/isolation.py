@@ -40,7 +40,7 @@ is asked of it) and then resolved:
   ``held_fraction`` θ₀ (a locked joint's actuator applies nothing, so e = λ ψ − φ with ψ a
   unit step and φ the commands since the onset through the residual's chain, while a free
   joint that nothing pulls, at a posture where gravity and the coupling balance, gives
-  e = −φ: :func:`observed_hold`); a still joint that nothing held is resolved by ŝ below
+  e = −φ: :func:`~.evidence.observed_hold`); a still joint that nothing held is resolved by ŝ below
   (off by default: docs/detection.md);
 * as soon as it is seen moving after the onset (a drift of more than ``move_span`` rad over
   those ticks, or a last encoder difference faster than ``move_speed`` rad/s; a joint that has
@@ -123,6 +123,7 @@ from numpy.typing import NDArray
 from ..errors import DetectionConfigError
 from ..model.robot import RobotModel
 from ..model.selection import JointSelection
+from .evidence import held_since_onset, holds_torque, stillness
 from .fit import ChainArgs, ChainResponse, RecoveryWatch, ScaleFit
 
 Array = NDArray[np.float64]
@@ -245,60 +246,6 @@ results/tuning/isolation_torque) instead of at the end of the lock window. No re
 probation, and a false detection leaves the baseline alone: the mismatch has no memory and no
 model error, so a recovered joint's filter restarts from the newest reading (neither rule was
 judged with sensors). The other settings are the observer's."""
-
-
-def holds_torque(readings: Array, commands: Array, theta0: float) -> bool:
-    """Whether joint torque sensor ``readings`` τ̃ (N m) over n ticks show a torque that the
-    ``commands`` τ (N m) the actuator was given do not explain, at three standard errors of a
-    reading noise θ₀/3: ĉ of the fit τ̃ = a τ + c, or the mean of τ̃ when the commands are too
-    steady to fit or the line leaves more than twice that noise (a brake's stopping impulse, a
-    held torque that changed within the window) (module docstring, "Torque sensors")."""
-    n = len(readings)
-    mean_tau = float(commands.mean())
-    dev = commands - mean_tau
-    spread = float(dev @ dev)
-    held = float(readings.mean())
-    if n > 2 and spread > 0.0 and mean_tau * mean_tau / spread <= 3.0 / n:
-        a = float(dev @ readings) / spread
-        c = held - a * mean_tau
-        res = readings - a * commands - c
-        if float(res @ res) <= (n - 2) * (2.0 * theta0 / 3.0) ** 2:  # the line fits the noise
-            return abs(c) > theta0 * math.sqrt(1.0 / n + mean_tau * mean_tau / spread)
-    return bool(abs(held) > theta0 / math.sqrt(n))
-
-
-def observed_hold(e: Array, tau: Array, response: ChainResponse, n: int) -> float:
-    """The torque λ̂ (N m) that held a still joint over its newest ``n`` ticks, as the observer
-    sees it, from its residual e and the commands ``tau`` since the onset (oldest first). A
-    locked joint's actuator applies nothing, so e = λ ψ − φ, with φ the commands and ψ the unit
-    step since the onset through the residual's chain (:class:`ChainResponse`); λ̂ is the least
-    squares of e + φ = λ ψ, which a free joint that nothing pulls (e = −φ) gives as 0."""
-    T = response.T[: len(tau), : len(tau)]
-    held = (e + T @ tau)[-n:]
-    step = T.sum(axis=1)[-n:]
-    norm = float(step @ step)
-    return float(step @ held) / norm if norm > 0.0 else 0.0  # 0: a chain that passes nothing
-
-
-def held_since_onset(
-    e: Array, tau: Array, n_seen: int, onset: int, response: ChainResponse, n: int
-) -> float:
-    """:func:`observed_hold` of the ticks since the ``onset`` (the whole ring if older: the chain
-    has forgotten earlier commands) of a residual ``e`` and commands ``tau`` in the history ring
-    (tick i at row i mod its length, ``n_seen`` ticks seen)."""
-    n_h = len(e)
-    ticks = np.arange(max(onset, n_seen - n_h + 1), n_seen) % n_h  # oldest first
-    return observed_hold(e[ticks], tau[ticks], response, n)
-
-
-def stillness(qs: Array, span: float) -> tuple[float, int]:
-    """Of a joint's positions ``qs`` (rad, newest first): the drift, |mean of the newest three −
-    mean of the oldest three| (fewer in short windows; the means average encoder noise), and the
-    still run, the number of newest samples within ``span`` (rad) of the newest three's mean."""
-    m = max(1, min(3, len(qs) // 3))
-    ref = float(qs[:m].mean())
-    off = np.abs(qs - ref) >= span
-    return abs(ref - float(qs[-m:].mean())), int(np.argmax(off)) if off.any() else len(qs)
 
 
 def lock_window(
@@ -553,8 +500,9 @@ class FaultIsolator:
         self._set(j, JointMode.PENDING)
 
     def _holds_torque(self, j: int, rows: list[int]) -> bool:
-        """Whether something holds joint j over ``rows``: :func:`holds_torque` of τ̃ = m + τ, or
-        with the observer |:func:`observed_hold`| > ``held_fraction`` θ₀ (always if it is 0)."""
+        """Whether something holds joint j over ``rows``: :func:`~.evidence.holds_torque` of
+        τ̃ = m + τ, or with the observer |:func:`~.evidence.observed_hold`| > ``held_fraction`` θ₀
+        (always if it is 0)."""
         if not self.torque_sensing:
             if self.settings.held_fraction <= 0.0:
                 return True  # no evidence asked for
