@@ -976,6 +976,23 @@ def test_a_false_detection_takes_its_residual_as_the_baseline() -> None:
     assert len(again) > 20 and {m for _, m in again} == {JointMode.PENDING, JointMode.HEALTHY}
 
 
+def test_a_false_detection_raises_the_threshold_for_a_while() -> None:
+    """The same lasting offset (5 N m, under twice the joint's threshold) with
+    false_detection_hold: after each false detection the joint is not detected again for the
+    hold (50 ticks), and is once it has passed; without it, again within a few ticks."""
+    off = IsolationSettings()
+    assert off.false_detection_hold == 0.0  # off by default
+    held = _lasting_offset(replace(off, false_detection_hold=0.1))
+    pending = [i for i, m in held if m is JointMode.PENDING]
+    cleared = [i for i, m in held if m is JointMode.HEALTHY]
+    assert len(pending) >= 3 and len(cleared) >= 2, held
+    assert all(p - c >= 50 for c, p in zip(cleared, pending[1:])), held
+    again = [i for i, m in _lasting_offset(off) if m is JointMode.PENDING]
+    assert min(b - a for a, b in zip(again, again[1:])) < 20
+    with pytest.raises(DetectionConfigError, match="false_detection_factor"):
+        IsolationSettings(false_detection_factor=0.5)
+
+
 def test_lock_window_waits_only_for_a_joint_still_over_three_samples() -> None:
     """A joint is waited for when its newest three samples (and its last encoder difference) are
     still and an older one of the window is not; two still samples are not enough (one could be

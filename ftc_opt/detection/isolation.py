@@ -50,7 +50,9 @@ is asked of it) and then resolved:
   follows it in steps of ``scale_step``), and **healthy** again (a false detection, reported
   as such) above; with ``absorb_false_detections`` (off by default) the residual it saw becomes
   the baseline (a lasting model error, which the baseline follows only while it is quiet, is
-  otherwise detected again at once, and again);
+  otherwise detected again at once, and again), and with ``false_detection_hold`` > 0 (off by
+  default) the joint's threshold θ_j is multiplied by ``false_detection_factor`` for that long
+  (s): a residual that moves by about θ without a fault is not detected again every few ticks;
 * with torque sensors and ``unheld_ticks`` > 0, a still joint whose sensor reads no held torque
   over the ticks since the onset is announced **free** already after ``unheld_ticks`` ticks if
   ŝ < ``free_scale`` (nothing holds it, so no brake does; any other ŝ waits for the lock
@@ -189,6 +191,8 @@ class IsolationSettings:
     restart_on_recovery: bool = False
     recovery_probation: int = 0
     absorb_false_detections: bool = False
+    false_detection_hold: float = 0.0
+    false_detection_factor: float = 2.0
     history: int = 100
 
     def __post_init__(self) -> None:
@@ -219,6 +223,10 @@ class IsolationSettings:
                 f"lock_ticks, got lock_ticks={self.lock_ticks}, lock_wait={self.lock_wait}, "
                 f"history={self.history}, "
                 f"unheld_ticks={self.unheld_ticks!r}"
+            )
+        if self.false_detection_factor < 1.0:
+            raise DetectionConfigError(
+                f"false_detection_factor must be ≥ 1, got {self.false_detection_factor}"
             )
         if not 0.0 < self.onset_fraction < 1.0:
             raise DetectionConfigError(
@@ -347,6 +355,7 @@ class FaultIsolator:
         self._announced_scale = np.ones(k)
         self._onset = np.zeros(k, dtype=int)  # tick k₀ at which the fault began
         self._grace_until = 0  # no detection before this tick (after a recovery)
+        self._raised_until = np.zeros(k, dtype=int)  # θ_j raised before it (false detection)
         self.actuation = JointSelection(k, ())
         self._t = 0.0
 
@@ -439,6 +448,8 @@ class FaultIsolator:
         self.threshold *= s.threshold_relative
         self.threshold += self._theta0
         self.threshold += s.threshold_velocity * np.abs(qd)
+        if s.false_detection_hold > 0.0:
+            self.threshold[self._n < self._raised_until] *= s.false_detection_factor
         self._e_hist[row] = e
         self._tau_hist[row] = tau_prev
         self._q_hist[row] = q
@@ -536,6 +547,7 @@ class FaultIsolator:
             self._set(j, JointMode.DEGRADED, min(sh, 1.0))
         else:
             self.false_detections += 1
+            self._raised_until[j] = self._n + round(s.false_detection_hold / self.dt)
             if s.absorb_false_detections:  # the excursion was not the actuator's: model error
                 self.baseline[j] = self.residual[j]
             self._set(j, JointMode.HEALTHY)
