@@ -190,8 +190,8 @@ class IsolationSettings:
     recovery_grace: float = 0.0
     restart_on_recovery: bool = False
     recovery_probation: int = 0
-    absorb_false_detections: bool = True
-    false_detection_hold: float = 0.1
+    absorb_false_detections: bool = False
+    false_detection_hold: float = 0.0
     false_detection_factor: float = 2.0
     history: int = 100
 
