@@ -28,48 +28,53 @@ from ftc_opt.campaign.sampling import sample_scenario
 from ftc_opt.control.hqp import HqpSettings, gfs_hqp
 from ftc_opt.indices import GfsIndex
 
+
+def _boxed(**kw: Any) -> HqpSettings:
+    """A candidate with the hard limit box on failed joints, the default until no_failed_box was
+    chosen (results/tuning/hqp_campaign): the candidates keep what they were run with."""
+    return HqpSettings(failed_joint_box=True, **kw)
+
+
 CANDIDATES: dict[str, HqpSettings] = {
-    "defaults_before": HqpSettings(
+    "defaults_before": _boxed(
         preview_time=0.35, self_motion_margin=0.25, posture_gain=0.0, damping=5.0
     ),
-    "preview_0.2": HqpSettings(preview_time=0.2),
-    "preview_0.2_margin_0.1": HqpSettings(preview_time=0.2, self_motion_margin=0.1),
+    "preview_0.2": _boxed(preview_time=0.2),
+    "preview_0.2_margin_0.1": _boxed(preview_time=0.2, self_motion_margin=0.1),
     "no_failed_box": HqpSettings(failed_joint_box=False),
-    "hold_failed_100": HqpSettings(failed_joint_stiffness=100.0, failed_joint_damping=20.0),
+    "hold_failed_100": _boxed(failed_joint_stiffness=100.0, failed_joint_damping=20.0),
     "hold_failed_100_no_box": HqpSettings(
         failed_joint_stiffness=100.0, failed_joint_damping=20.0, failed_joint_box=False
     ),
     "preview_steer_5_no_box": HqpSettings(failed_joint_damping=5.0, failed_joint_box=False),
-    "preview_steer_5": HqpSettings(failed_joint_damping=5.0),
+    "preview_steer_5": _boxed(failed_joint_damping=5.0),
     "preview_hold_25_no_box": HqpSettings(
         failed_joint_damping=10.0, failed_joint_stiffness=25.0, failed_joint_box=False
     ),
-    "passive_5": HqpSettings(passive_damping=5.0),
-    "posture_25": HqpSettings(posture_gain=25.0, damping=10.0),
-    "fast_gfs": HqpSettings(preview_time=0.2, gfs_levenberg=1e-3),
-    "fast_gfs_margin_0.1": HqpSettings(
-        preview_time=0.2, gfs_levenberg=1e-3, self_motion_margin=0.1
-    ),
-    "fast_gfs_margin_0.1_mu1e-5": HqpSettings(
+    "passive_5": _boxed(passive_damping=5.0),
+    "posture_25": _boxed(posture_gain=25.0, damping=10.0),
+    "fast_gfs": _boxed(preview_time=0.2, gfs_levenberg=1e-3),
+    "fast_gfs_margin_0.1": _boxed(preview_time=0.2, gfs_levenberg=1e-3, self_motion_margin=0.1),
+    "fast_gfs_margin_0.1_mu1e-5": _boxed(
         preview_time=0.2, gfs_levenberg=1e-3, self_motion_margin=0.1, task_levenberg=1e-5
     ),
-    "posture_100": HqpSettings(posture_gain=100.0, damping=20.0),
-    "posture_100_preview_0.2": HqpSettings(posture_gain=100.0, damping=20.0, preview_time=0.2),
+    "posture_100": _boxed(posture_gain=100.0, damping=20.0),
+    "posture_100_preview_0.2": _boxed(posture_gain=100.0, damping=20.0, preview_time=0.2),
     # SelfMotionSpeedLimit: how fast the self-motion may move a joint that may fail (anticipated,
     # failed or degraded) and any other joint (a second failure can strike any joint)
-    "anticipated_1": HqpSettings(anticipated_speed=1.0),
-    "anticipated_1_self_2": HqpSettings(anticipated_speed=1.0, self_motion_speed=2.0),
-    "anticipated_1.5_self_2.5": HqpSettings(anticipated_speed=1.5, self_motion_speed=2.5),
-    "anticipated_0.5_self_1.5": HqpSettings(anticipated_speed=0.5, self_motion_speed=1.5),
-    "anticipated_1_self_2_alpha_0.5": HqpSettings(
+    "anticipated_1": _boxed(anticipated_speed=1.0),
+    "anticipated_1_self_2": _boxed(anticipated_speed=1.0, self_motion_speed=2.0),
+    "anticipated_1.5_self_2.5": _boxed(anticipated_speed=1.5, self_motion_speed=2.5),
+    "anticipated_0.5_self_1.5": _boxed(anticipated_speed=0.5, self_motion_speed=1.5),
+    "anticipated_1_self_2_alpha_0.5": _boxed(
         anticipated_speed=1.0, self_motion_speed=2.0, gfs_reduction=0.5
     ),
     # FailedJointSpeedLimit: a speed barrier on the free and degraded joints above the hand
     # (v, rad/s, under the halting rule's 3 rad/s; γ, 1/s), with the defaults chosen before
-    "barrier_2.8_rate_10": HqpSettings(speed_barrier=2.8, speed_barrier_rate=10.0),
-    "barrier_2.8_rate_30": HqpSettings(speed_barrier=2.8, speed_barrier_rate=30.0),
-    "barrier_2.5_rate_10": HqpSettings(speed_barrier=2.5, speed_barrier_rate=10.0),
-    "barrier_2.5_rate_30": HqpSettings(speed_barrier=2.5, speed_barrier_rate=30.0),
+    "barrier_2.8_rate_10": _boxed(speed_barrier=2.8, speed_barrier_rate=10.0),
+    "barrier_2.8_rate_30": _boxed(speed_barrier=2.8, speed_barrier_rate=30.0),
+    "barrier_2.5_rate_10": _boxed(speed_barrier=2.5, speed_barrier_rate=10.0),
+    "barrier_2.5_rate_30": _boxed(speed_barrier=2.5, speed_barrier_rate=30.0),
 }
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import copy
 import functools
+import itertools
 from collections.abc import Callable
 from dataclasses import replace
 
@@ -986,9 +987,9 @@ def test_a_false_detection_raises_the_threshold_for_a_while() -> None:
     pending = [i for i, m in held if m is JointMode.PENDING]
     cleared = [i for i, m in held if m is JointMode.HEALTHY]
     assert len(pending) >= 3 and len(cleared) >= 2, held
-    assert all(p - c >= 50 for c, p in zip(cleared, pending[1:])), held
+    assert all(p - c >= 50 for c, p in zip(cleared, pending[1:], strict=False)), held
     again = [i for i, m in _lasting_offset(off) if m is JointMode.PENDING]
-    assert min(b - a for a, b in zip(again, again[1:])) < 20
+    assert min(b - a for a, b in itertools.pairwise(again)) < 20
     with pytest.raises(DetectionConfigError, match="false_detection_factor"):
         IsolationSettings(false_detection_factor=0.5)
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import warnings
 from ctypes import c_int
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import daqp
 import numpy as np
@@ -76,14 +76,22 @@ def ctx(st: RobotState, xdd: np.ndarray, act: JointSelection) -> TickContext:
 
 
 def acceleration_box(
-    st: RobotState, s: HqpSettings = SETTINGS, margin: float | None = None
+    st: RobotState,
+    s: HqpSettings = SETTINGS,
+    margin: float | None = None,
+    failed: tuple[int, ...] = (),
 ) -> tuple[np.ndarray, np.ndarray]:
+    """The joint-limit box on q̈; the ``failed`` joints are free in it unless
+    ``s.failed_joint_box`` (their stop is physical)."""
     r = st.robot
     a_brake = np.full(K, s.brake_acceleration)
     m = s.limit_margin if margin is None else margin
-    return joint_limit_acceleration_bounds(
+    lo, hi = joint_limit_acceleration_bounds(
         st.q, st.qd, r.q_min, r.q_max, r.v_max, a_brake, s.limit_dt, m
     )
+    if failed and not s.failed_joint_box:
+        lo[list(failed)], hi[list(failed)] = -np.inf, np.inf
+    return lo, hi
 
 
 # ---------------------------------------------------------------------- independent reference
@@ -156,7 +164,7 @@ def reference_hqp(
 ) -> Reference | None:
     """The levels of the spec, solved one after the other; None if level 1 is infeasible."""
     r = st.robot
-    acc = acceleration_box(st, s)
+    acc = acceleration_box(st, s, failed=failed)
     tau = (-scale * r.tau_max, scale * r.tau_max)
     # 1. hand task ‖J q̈ − (ẍ* − J̇q̇)‖² + μ₁ ‖q̈ + K_d q̇‖² (μ₁ makes the optimum unique)
     J, d1 = st.J, xdd - st.Jdqd
@@ -170,7 +178,7 @@ def reference_hqp(
     # where needed to contain the task's solution
     widened = False
     if s.self_motion_margin > s.limit_margin:
-        lo, hi = acceleration_box(st, s, margin=s.self_motion_margin)
+        lo, hi = acceleration_box(st, s, margin=s.self_motion_margin, failed=failed)
         lo, hi = np.maximum(lo, acc[0]), np.minimum(hi, acc[1])
         widened = bool(np.any(x1 < lo - 1e-9) or np.any(x1 > hi + 1e-9))
         acc = (np.minimum(lo, x1), np.maximum(hi, x1))
@@ -209,11 +217,12 @@ def near_home(name: str, n: int, seed: int):
 
 
 # ---------------------------------------------------------------------- levels
-CASES = {  # failed joints, torque scale, factor on ẍ*
-    "full": ((), 1.0, 1.0),
-    "failed": ((1,), 1.0, 1.0),
-    "degraded": ((), 0.2, 10.0),
-    "failed_degraded": ((1,), 0.2, 10.0),
+CASES = {  # failed joints, torque scale, factor on ẍ*, a limit box on the failed joints
+    "full": ((), 1.0, 1.0, False),
+    "failed": ((1,), 1.0, 1.0, False),
+    "failed_boxed": ((1,), 1.0, 1.0, True),
+    "degraded": ((), 0.2, 10.0, False),
+    "failed_degraded": ((1,), 0.2, 10.0, False),
 }
 
 
@@ -221,19 +230,20 @@ CASES = {  # failed joints, torque scale, factor on ẍ*
 def test_levels_equal_an_independent_lexicographic_solve(shipped: str, case: str) -> None:
     """Level 1 is as good as alone, level 2 as good as with level 1 kept, and the command is the
     unique lexicographic optimum."""
-    failed, s, gain = CASES[case]
+    failed, s, gain, box = CASES[case]
+    lex = replace(LEX, failed_joint_box=box)
     scale = np.full(K, s)
-    assert not LEX.self_motion_margin > LEX.limit_margin
+    assert not lex.self_motion_margin > lex.limit_margin
     st = RobotState(robot(shipped))
     act = JointSelection(K, failed)
     n = n_gfs = n_final = n_lossy = 0
     for q, qd, xdd in random_states(shipped, 10, seed=31):
         st.update(q, qd)
         xdd = gain * xdd
-        hqp = make_hqp(shipped, settings=LEX)
+        hqp = make_hqp(shipped, settings=lex)
         hqp.set_torque_scale(scale)
         res = hqp.solve(st, xdd, act)
-        ref = reference_hqp(st, xdd, failed, scale, gfs(shipped, ANTICIPATED), LEX)
+        ref = reference_hqp(st, xdd, failed, scale, gfs(shipped, ANTICIPATED), lex)
         if ref is None:
             continue  # the joint-limit bounds need relaxing (tested separately)
         n += 1
@@ -374,7 +384,7 @@ def test_command_meets_failure_dynamics_and_limits(shipped: str, failed: tuple[i
         rnea = pin.rnea(r.model, data, q, qd, res.qdd)
         np.testing.assert_allclose(rnea, res.tau, atol=1e-6 * (1 + np.abs(res.tau).max()))
         if res.limit_slack == 0.0:
-            lb, ub = acceleration_box(st)
+            lb, ub = acceleration_box(st, failed=F)
             tol = 1e-6 * (1 + np.abs(res.qdd).max())
             assert np.all(res.qdd >= lb - tol) and np.all(res.qdd <= ub + tol)
         saturated += abs(abs(res.tau[0]) - limit[0]) < 1e-6 * limit[0]
@@ -467,7 +477,7 @@ def _independent_slack(st: RobotState, scale: np.ndarray, failed: tuple[int, ...
     """‖q̈ − p‖∞ at min ‖q̈ − p‖² over torque-feasible q̈ and p in the acceleration box."""
     r = st.robot
     A, h = st.A, st.h
-    lo, hi = acceleration_box(st)
+    lo, hi = acceleration_box(st, failed=failed)
     act = [i for i in range(K) if i not in failed]
     Z = np.zeros((K, K))
     rows = [np.hstack([A[act], Z[act]]), np.hstack([Z, np.eye(K)])]

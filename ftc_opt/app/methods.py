@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import weakref
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from ..control.base import Controller, TaskGains
@@ -112,7 +112,7 @@ def _mpc(
         robot,
         anticipated,
         gains=g.task,
-        hqp_settings=g.hqp,
+        hqp_settings=replace(g.hqp, failed_joint_box=True),  # as its settings were chosen
         gfs_index=index,
         dynamics=symbolic_dynamics(robot),
         **kw,

@@ -90,7 +90,9 @@ class MpcController(Controller):
         gains: task PD gains (of the HQP's hand task and of the MPC's ẍ*).
         hqp_settings: base :class:`HqpSettings`; ``gfs_level``, ``posture_gain`` and
             ``damping`` are overridden by ``hqp_gfs_level``, ``posture_gain`` (K_p, 1/s²) and
-            ``posture_damping`` (K_d, 1/s).
+            ``posture_damping`` (K_d, 1/s). Without it the inner HQP keeps a hard limit box on
+            the failed joints (``failed_joint_box=True``, unlike ``hqp_gfs``'s default): the
+            MPC's settings were chosen with it (results/tuning/mpc_campaign).
         mpc: a ready :class:`GfsMPC` (else one is built from ``N``, ``dt``, ``solver``, ``rti``,
             ``weights``, ``compile_mode`` and ``**mpc_options``, e.g. ``gfs_state``).
         gfs_index, dynamics: shared :class:`GfsIndex` / :class:`SymbolicDynamics`.
@@ -151,7 +153,7 @@ class MpcController(Controller):
             **mpc_options,
         )
         self.anticipated = self.mpc.anticipated
-        base = hqp_settings or HqpSettings(task=self.gains)
+        base = hqp_settings or HqpSettings(task=self.gains, failed_joint_box=True)
         self.posture_gain = float(posture_gain)
         self.posture_damping = float(posture_damping)
         self.plan_task = JointTrajectoryTask(

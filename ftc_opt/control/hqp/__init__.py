@@ -69,7 +69,8 @@ class HqpSettings:
 
     The defaults were chosen once, for both robots, on the ``tuning`` fault campaign by the rule
     of ``experiments/tune_hqp_campaign.py`` (results/tuning/hqp_campaign/chosen.json: the
-    preview time, 0.2 s; results/tuning/hqp_campaign_speed/chosen.json: the self-motion keeps
+    preview time, 0.2 s, and no hard box on the failed joints, whose stop is physical;
+    results/tuning/hqp_campaign_speed/chosen.json: the self-motion keeps
     the anticipated, failed and degraded joints under 1 rad/s, :class:`SelfMotionSpeedLimit`);
     results are reported on the ``standard`` campaign, which has its own seed.
     """
@@ -95,7 +96,7 @@ class HqpSettings:
     failed_joint_preview: float = 0.2  # preview step of that level's viability bounds, s
     failed_joint_speed: float = 2.5  # speed those bounds keep the failed joints under, rad/s
     failed_joint_brake: float = 5.0  # deceleration those bounds assume, rad/s²
-    failed_joint_box: bool = True  # False: no hard limit box on failed joints (steer instead)
+    failed_joint_box: bool = False  # True: a hard limit box on failed joints too
     self_motion_speed: float = float("inf")  # v of SelfMotionSpeedLimit on every joint, rad/s
     anticipated_speed: float = 1.0  # its bound on anticipated, failed and degraded joints, rad/s
     iteration_budget: int = 800  # proxsuite inner iterations shared by one tick's solves
