@@ -193,10 +193,10 @@ class IsolationSettings:
     recovery_grace: float = 0.0
     restart_on_recovery: bool = False
     recovery_probation: int = 0
-    absorb_false_detections: bool = True
+    absorb_false_detections: bool = False
     false_detection_hold: float = 0.0
     false_detection_factor: float = 2.0
-    false_detection_watch: int = 50
+    false_detection_watch: int = 0
     history: int = 100
 
     def __post_init__(self) -> None:
