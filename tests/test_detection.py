@@ -990,41 +990,15 @@ def test_a_false_detection_raises_the_threshold_for_a_while() -> None:
     assert all(p - c >= 50 for c, p in zip(cleared, pending[1:], strict=False)), held
     again = [i for i, m in _lasting_offset(off) if m is JointMode.PENDING]
     assert min(b - a for a, b in itertools.pairwise(again)) < 20
+    # the threshold is doubled, not detection blocked: an offset above 2θ is detected again
+    big = _synthetic_joint(
+        replace(off, false_detection_hold=0.1), 300, lambda i, tau: 12.0 if i >= 60 else 0.0,
+        lambda i: 0.3,
+    )  # fmt: skip
+    big_pending = [i for i, m in big if m is JointMode.PENDING]
+    assert min(b - a for a, b in itertools.pairwise(big_pending)) < 20
     with pytest.raises(DetectionConfigError, match="false_detection_factor"):
         IsolationSettings(false_detection_factor=0.5)
-
-
-def test_a_false_detection_is_watched_by_its_own_fit() -> None:
-    """The lasting offset with false_detection_watch: not detected again while watched (40
-    ticks), and never announced failed (the fit goes on saying healthy); the watch's fit,
-    continued with the baseline moved (absorb), gives the ŝ of the fit continued unmoved."""
-    from ftc_opt.detection.fit import ScaleFit, ScaleWatch
-
-    off = IsolationSettings()
-    assert off.false_detection_watch == 0  # off by default
-    watched = _lasting_offset(replace(off, false_detection_watch=40))
-    pending = [i for i, m in watched if m is JointMode.PENDING]
-    cleared = [i for i, m in watched if m is JointMode.HEALTHY]
-    assert {m for _, m in watched} == {JointMode.PENDING, JointMode.HEALTHY}
-    assert len(pending) >= 3 and all(
-        p - c >= 40 for c, p in zip(cleared, pending[1:], strict=False)
-    )
-    chain = (100.0 * 0.002, 1.0 - np.exp(-0.002 / 0.005), 1, 0.0, False)
-    rng = np.random.default_rng(5)
-    tau, qd = rng.normal(0.0, 5.0, 80), rng.normal(0.0, 0.5, 80)
-    phi = ScaleFit(chain, 1.0, True)
-    e = [phi.advance(t, v) or (0.4 - 1.0) * phi.phi for t, v in zip(tau, qd, strict=True)]
-    fits = [ScaleFit(chain, 1.0, True) for _ in range(2)]
-    for f in fits:
-        for t, v, ek in zip(tau[:40], qd[:40], e[:40], strict=True):
-            f.add(t, ek, v)
-    moved = ScaleWatch(chain, 40, 1e-9, 0, fits[0], shift=2.5, quiet=True)
-    kept = ScaleWatch(chain, 40, 1e-9, 0, fits[1])
-    for t, v, ek in zip(tau[40:], qd[40:], e[40:], strict=True):
-        a, b = moved.add(t, ek - 2.5, v), kept.add(t, ek, v)
-    assert a == pytest.approx(b, abs=1e-9) and a == pytest.approx(0.4, abs=1e-3)
-    with pytest.raises(DetectionConfigError, match="false_detection_watch"):
-        IsolationSettings(false_detection_watch=0.5)  # type: ignore[arg-type]
 
 
 def test_lock_window_waits_only_for_a_joint_still_over_three_samples() -> None:

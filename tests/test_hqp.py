@@ -236,7 +236,7 @@ def test_levels_equal_an_independent_lexicographic_solve(shipped: str, case: str
     assert not lex.self_motion_margin > lex.limit_margin
     st = RobotState(robot(shipped))
     act = JointSelection(K, failed)
-    n = n_gfs = n_final = n_lossy = 0
+    n = n_gfs = n_final = n_lossy = n_box = 0
     for q, qd, xdd in random_states(shipped, 10, seed=31):
         st.update(q, qd)
         xdd = gain * xdd
@@ -246,6 +246,16 @@ def test_levels_equal_an_independent_lexicographic_solve(shipped: str, case: str
         ref = reference_hqp(st, xdd, failed, scale, gfs(shipped, ANTICIPATED), lex)
         if ref is None:
             continue  # the joint-limit bounds need relaxing (tested separately)
+        if failed and not box:  # the box matters on these states: the cases differ
+            boxed = reference_hqp(
+                st,
+                xdd,
+                failed,
+                scale,
+                gfs(shipped, ANTICIPATED),
+                replace(lex, failed_joint_box=True),
+            )
+            n_box += boxed is None or not np.allclose(boxed.qdd, ref.qdd, atol=1e-3)
         n += 1
         n_lossy += ref.r_task > 0.1
         levels = res.levels
@@ -269,6 +279,8 @@ def test_levels_equal_an_independent_lexicographic_solve(shipped: str, case: str
             n_final += 1
     assert n >= 8
     assert n_gfs >= n // 3 and n_final >= 1  # not vacuous (see the xfail tests)
+    # the box binds on some Panda states (on humanoid_arm's, joint 1 stays far from its limits)
+    assert n_box >= 1 or not failed or box or shipped != "panda"
     if s < 1.0:
         assert n_lossy >= n // 2  # the torque limits really do cost task accuracy here
 

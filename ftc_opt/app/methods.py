@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import weakref
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 from ..control.base import Controller, TaskGains
@@ -112,7 +112,7 @@ def _mpc(
         robot,
         anticipated,
         gains=g.task,
-        hqp_settings=replace(g.hqp, failed_joint_box=True),  # as its settings were chosen
+        hqp_settings=g.hqp,
         gfs_index=index,
         dynamics=symbolic_dynamics(robot),
         **kw,

@@ -23,7 +23,8 @@ def holds_torque(readings: Array, commands: Array, theta0: float) -> bool:
     ``commands`` τ (N m) the actuator was given do not explain, at three standard errors of a
     reading noise θ₀/3: ĉ of the fit τ̃ = a τ + c, or the mean of τ̃ when the commands are too
     steady to fit or the line leaves more than twice that noise (a brake's stopping impulse, a
-    held torque that changed within the window) (module docstring, "Torque sensors")."""
+    held torque that changed within the window) (:mod:`~.isolation`'s docstring, "Torque
+    sensors")."""
     n = len(readings)
     mean_tau = float(commands.mean())
     dev = commands - mean_tau

@@ -181,36 +181,20 @@ class ChainResponse:
         return int(offsets[best])
 
 
-class ScaleWatch:
-    """A joint announced healthy, watched for ``ticks`` ticks by a fit of e = (s − 1) φ (with the
-    joint's friction): :meth:`add` returns ŝ once the commands have excited it (Σ φ² ≥
-    ``min_excitation``, N² m²), None before; ``left`` counts the ticks down, and ``start`` is the
-    tick the fit's regressors start from.
+class RecoveryWatch:
+    """A joint announced healthy again after a failure, watched for ``ticks`` ticks with its
+    residual restarted at its baseline, so that e = (s − 1) φ of the commands since the recovery
+    (with the joint's friction): :meth:`add` returns ŝ of that fit once the commands have
+    excited it (Σ φ² ≥ ``min_excitation``, N² m²), None before; ``left`` counts the ticks down,
+    and ``start`` is the tick of the recovery."""
 
-    After a recovery (``fit`` None) the residual was restarted at its baseline and the fit
-    starts afresh on the commands since. After a false detection (``fit`` the detection's own
-    fit, ``start`` its onset) the fit goes on over the same excursion, with ``shift`` (N m) added
-    to e if the baseline was moved to the residual meanwhile, and the joint is not detected
-    again while it is watched (``quiet``)."""
-
-    def __init__(
-        self,
-        chain: ChainArgs,
-        ticks: int,
-        min_excitation: float,
-        start: int,
-        fit: ScaleFit | None = None,
-        shift: float = 0.0,
-        quiet: bool = False,
-    ) -> None:
-        self.fit = fit if fit is not None else ScaleFit(chain, 1.0, True)
+    def __init__(self, chain: ChainArgs, ticks: int, min_excitation: float, start: int) -> None:
+        self.fit = ScaleFit(chain, 1.0, True)
         self.left = ticks
         self.min_excitation = min_excitation
         self.start = start
-        self.shift = shift
-        self.quiet = quiet
 
     def add(self, tau_prev: float, e: float, qd: float) -> float | None:
-        self.fit.add(tau_prev, e + self.shift, qd)
+        self.fit.add(tau_prev, e, qd)
         self.left -= 1
         return self.fit.scale(self.min_excitation)

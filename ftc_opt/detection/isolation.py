@@ -52,10 +52,9 @@ is asked of it) and then resolved:
   the baseline (a lasting model error, which the baseline follows only while it is quiet, is
   otherwise detected again at once, and again), and with ``false_detection_hold`` > 0 (off by
   default) the joint's threshold θ_j is multiplied by ``false_detection_factor`` for that long
-  (s): a residual that moves by about θ without a fault is not detected again every few ticks;
-  with ``false_detection_watch`` > 0 (off by default) the detection's fit goes on over the same
-  excursion for that many ticks (:class:`~.fit.ScaleWatch`), during which the joint is not
-  detected again, and announces it free or degraded as soon as ŝ says so;
+  (s): a residual that moves by about θ without a fault is not detected again every few ticks
+  (the raised θ also widens the band in which the baseline follows the residual, and the onset
+  scan's cut-off);
 * with torque sensors and ``unheld_ticks`` > 0, a still joint whose sensor reads no held torque
   over the ticks since the onset is announced **free** already after ``unheld_ticks`` ticks if
   ŝ < ``free_scale`` (nothing holds it, so no brake does; any other ŝ waits for the lock
@@ -84,7 +83,7 @@ at its baseline, the isolator's filter and the observer's own recursion alike
 calls for :attr:`FaultIsolator.restarts`): the torque the brake held, or the failed actuator did not
 deliver, would otherwise decay through the observer's lag (1/K_O) and be detected again as a new
 fault. With ``recovery_probation`` > 0 (off by default) ticks the restart is made and the joint is
-on probation that long: a fit of the commands given since (:class:`~.fit.ScaleWatch`), which act
+on probation that long: a fit of the commands given since (:class:`~.fit.RecoveryWatch`), which act
 if the actuator is back, announces it free or degraded as soon as they excite it and ŝ says so,
 without a new detection, and ends when ŝ > ``healthy_scale``.
 
@@ -129,7 +128,7 @@ from ..errors import DetectionConfigError
 from ..model.robot import RobotModel
 from ..model.selection import JointSelection
 from .evidence import held_since_onset, holds_torque, stillness
-from .fit import ChainArgs, ChainResponse, ScaleFit, ScaleWatch
+from .fit import ChainArgs, ChainResponse, RecoveryWatch, ScaleFit
 
 Array = NDArray[np.float64]
 
@@ -196,7 +195,6 @@ class IsolationSettings:
     absorb_false_detections: bool = False
     false_detection_hold: float = 0.0
     false_detection_factor: float = 2.0
-    false_detection_watch: int = 0
     history: int = 100
 
     def __post_init__(self) -> None:
@@ -216,11 +214,8 @@ class IsolationSettings:
                 "confirm_ticks and lock_ticks must be ≥ 1 and history ≥ 2 ticks, got "
                 f"{self.confirm_ticks}, {self.lock_ticks}, {self.history}"
             )
-        for name in ("lock_wait", "false_detection_watch"):
-            if not isinstance(getattr(self, name), int):
-                raise DetectionConfigError(
-                    f"{name} is a number of ticks, got {getattr(self, name)!r}"
-                )
+        if isinstance(self.lock_wait, bool) or not isinstance(self.lock_wait, int):
+            raise DetectionConfigError(f"lock_wait is a number of ticks, got {self.lock_wait!r}")
         if self.history <= self.lock_ticks + self.lock_wait or not (
             self.unheld_ticks == 0
             or (isinstance(self.unheld_ticks, int) and self.unheld_ticks < self.lock_ticks)
@@ -375,7 +370,7 @@ class FaultIsolator:
         self._fits: dict[int, ScaleFit] = {}
         self._provisional: set[int] = set()  # announced free before the end of the lock window
         self._probe_fits: dict[int, ScaleFit] = {}
-        self._watch: dict[int, ScaleWatch] = {}  # on probation: after a recovery, a false detection
+        self._watch: dict[int, RecoveryWatch] = {}  # on probation after a recovery
         self._since: dict[int, int] = {}  # tick of the last mode change
         self._announced_scale = np.ones(k)
         self._onset = np.zeros(k, dtype=int)  # tick k₀ at which the fault began
@@ -418,7 +413,7 @@ class FaultIsolator:
                 self.restarts.append((j, float(restart)))
             if recovered and self.settings.recovery_probation:
                 ticks = self.settings.recovery_probation
-                self._watch[j] = ScaleWatch(self._chain, ticks, float(self._min_exc[j]), self._n)
+                self._watch[j] = RecoveryWatch(self._chain, ticks, float(self._min_exc[j]), self._n)
             if restart is not None:
                 for st in self._stages:
                     st[j] = restart
@@ -491,9 +486,9 @@ class FaultIsolator:
         s, watch = self.settings, self._watch[j]
         sh = watch.add(tau_prev, e, qd)
         if sh is None or sh > s.healthy_scale:
-            if (sh is not None and not watch.quiet) or watch.left <= 0:
+            if sh is not None or watch.left <= 0:
                 del self._watch[j]
-            return watch.quiet and watch.left > 0  # quiet: not detected again meanwhile
+            return False
         self._fits[j], self._onset[j] = watch.fit, watch.start
         self._set(j, *((JointMode.FREE, 0.0) if sh < s.free_scale else (JointMode.DEGRADED, sh)))
         return True
@@ -558,14 +553,9 @@ class FaultIsolator:
         else:
             self.false_detections += 1
             self._raised_until[j] = self._n + round(s.false_detection_hold / self.dt)
-            shift = 0.0  # what the watch adds to e to keep the baseline of its fit
             if s.absorb_false_detections:  # the excursion was not the actuator's: model error
-                shift = float(self.residual[j] - self.baseline[j])
                 self.baseline[j] = self.residual[j]
             self._set(j, JointMode.HEALTHY)
-            if s.false_detection_watch and fit is not None:  # go on fitting the excursion
-                args = (s.false_detection_watch, float(self._min_exc[j]), int(self._onset[j]))
-                self._watch[j] = ScaleWatch(self._chain, *args, fit, shift, quiet=True)
 
     def _follow(self, j: int, e: float, tau_prev: float, qd: float) -> None:
         s = self.settings

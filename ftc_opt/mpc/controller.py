@@ -90,9 +90,11 @@ class MpcController(Controller):
         gains: task PD gains (of the HQP's hand task and of the MPC's ẍ*).
         hqp_settings: base :class:`HqpSettings`; ``gfs_level``, ``posture_gain`` and
             ``damping`` are overridden by ``hqp_gfs_level``, ``posture_gain`` (K_p, 1/s²) and
-            ``posture_damping`` (K_d, 1/s). Without it the inner HQP keeps a hard limit box on
-            the failed joints (``failed_joint_box=True``, unlike ``hqp_gfs``'s default): the
-            MPC's settings were chosen with it (results/tuning/mpc_campaign).
+            ``posture_damping`` (K_d, 1/s), and its ``failed_joint_box`` by the argument of
+            that name.
+        failed_joint_box: whether the inner HQP's joint-limit box holds the failed joints too
+            (True, unlike ``hqp_gfs``'s default: the MPC's settings were chosen with it,
+            results/tuning/mpc_campaign).
         mpc: a ready :class:`GfsMPC` (else one is built from ``N``, ``dt``, ``solver``, ``rti``,
             ``weights``, ``compile_mode`` and ``**mpc_options``, e.g. ``gfs_state``).
         gfs_index, dynamics: shared :class:`GfsIndex` / :class:`SymbolicDynamics`.
@@ -113,6 +115,7 @@ class MpcController(Controller):
         solve_every: int = 10,
         gains: TaskGains | None = None,
         hqp_settings: HqpSettings | None = None,
+        failed_joint_box: bool = True,
         posture_gain: float = 100.0,
         posture_damping: float = 20.0,
         hqp_gfs_level: bool = False,
@@ -153,7 +156,7 @@ class MpcController(Controller):
             **mpc_options,
         )
         self.anticipated = self.mpc.anticipated
-        base = hqp_settings or HqpSettings(task=self.gains, failed_joint_box=True)
+        base = hqp_settings or HqpSettings(task=self.gains)
         self.posture_gain = float(posture_gain)
         self.posture_damping = float(posture_damping)
         self.plan_task = JointTrajectoryTask(
@@ -176,7 +179,7 @@ class MpcController(Controller):
             base.brake_acceleration,
             base.limit_margin,
             base.self_motion_margin,
-            actuated_only=not base.failed_joint_box,
+            actuated_only=not failed_joint_box,
         )
         self.hqp = HierarchicalQP(
             robot,
