@@ -344,6 +344,7 @@ class FaultIsolator:
         self._probe_amp = s.probe_fraction * robot.tau_max
         self._baseline_rate = min(1.0, self.dt / s.baseline_time) if s.baseline_time > 0 else 1.0
         self._forget = math.exp(-self.dt / s.recovery_time) if s.recovery_time > 0 else 0.0
+        self._hold_ticks = round(s.false_detection_hold / self.dt)  # θ raised after a false one
         self._response = ChainResponse(chain, s.history)  # its impulse response over the history
         self.reset()
 
@@ -381,6 +382,10 @@ class FaultIsolator:
 
     def _new_fit(self, forget: float = 1.0, friction: bool = True) -> ScaleFit:
         return ScaleFit(self._chain, forget, friction)
+
+    def _scale(self, j: int, fit: ScaleFit | None) -> float | None:
+        """ŝ of joint j's ``fit``, None without a fit or while it lacks excitation."""
+        return fit.scale(float(self._min_exc[j])) if fit is not None else None
 
     def _set(self, j: int, mode: JointMode, scale: float = 1.0) -> None:
         recovered = mode is JointMode.HEALTHY and self.modes[j] in (
@@ -544,7 +549,7 @@ class FaultIsolator:
             if drift < s.lock_span and self._holds_torque(j, recent):
                 self._set(j, JointMode.LOCKED)
                 return
-        sh = fit.scale(float(self._min_exc[j])) if fit is not None else None
+        sh = self._scale(j, fit)
         if sh is None or sh < s.free_scale:
             if self.modes[j] is not JointMode.FREE:
                 self._set(j, JointMode.FREE, 0.0)
@@ -552,7 +557,7 @@ class FaultIsolator:
             self._set(j, JointMode.DEGRADED, min(sh, 1.0))
         else:
             self.false_detections += 1
-            self._raised_until[j] = self._n + round(s.false_detection_hold / self.dt)
+            self._raised_until[j] = self._n + self._hold_ticks
             if s.absorb_false_detections:  # the excursion was not the actuator's: model error
                 self.baseline[j] = self.residual[j]
             self._set(j, JointMode.HEALTHY)
@@ -578,7 +583,7 @@ class FaultIsolator:
                 # resolved again later)
                 n = s.unheld_ticks
                 if self.torque_sensing and 0 < n <= since and not self._holds_torque(j, recent):
-                    sh = fit.scale(float(self._min_exc[j])) if fit is not None else None
+                    sh = self._scale(j, fit)
                     if sh is None or sh < s.free_scale:
                         self._set(j, JointMode.FREE, 0.0)
                         self._provisional.add(j)
@@ -586,7 +591,7 @@ class FaultIsolator:
             self._settle(j, fit, since, recent, drift, speed)
             return
         if mode is JointMode.DEGRADED:
-            sh = fit.scale(float(self._min_exc[j])) if fit is not None else None
+            sh = self._scale(j, fit)
             if sh is None:
                 return
             if sh > s.healthy_scale:
