@@ -75,6 +75,13 @@ CANDIDATES: dict[str, HqpSettings] = {
     "barrier_2.8_rate_30": _boxed(speed_barrier=2.8, speed_barrier_rate=30.0),
     "barrier_2.5_rate_10": _boxed(speed_barrier=2.5, speed_barrier_rate=10.0),
     "barrier_2.5_rate_30": _boxed(speed_barrier=2.5, speed_barrier_rate=30.0),
+    # The speed and barrier passes again without the box (no_failed_box chosen since): a free
+    # joint now ends its episodes by passing 3 rad/s rather than by the hand's tracking error
+    "barrier_2.8_rate_10_no_box": HqpSettings(speed_barrier=2.8, speed_barrier_rate=10.0),
+    "barrier_2.8_rate_30_no_box": HqpSettings(speed_barrier=2.8, speed_barrier_rate=30.0),
+    "barrier_2.5_rate_30_no_box": HqpSettings(speed_barrier=2.5, speed_barrier_rate=30.0),
+    "anticipated_0.5_self_1.5_no_box": HqpSettings(anticipated_speed=0.5, self_motion_speed=1.5),
+    "anticipated_1.5_self_2.5_no_box": HqpSettings(anticipated_speed=1.5, self_motion_speed=2.5),
 }
 
 
