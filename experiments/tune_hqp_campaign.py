@@ -41,6 +41,8 @@ CANDIDATES: dict[str, HqpSettings] = {
     ),
     "preview_0.2": _boxed(preview_time=0.2),
     "preview_0.2_margin_0.1": _boxed(preview_time=0.2, self_motion_margin=0.1),
+    # one QP fewer a tick: the GFS level's damping term regularises (simpler, so placed first)
+    "two_levels_no_box": HqpSettings(regularisation_level=False),
     "no_failed_box": HqpSettings(failed_joint_box=False),
     "hold_failed_100": _boxed(failed_joint_stiffness=100.0, failed_joint_damping=20.0),
     "hold_failed_100_no_box": HqpSettings(
