@@ -521,6 +521,43 @@ def test_degraded_scale_is_judged_after_the_failure_and_after_observability() ->
     assert entry["observable"]["scale_error"]["within_tolerance"] == 1.0
 
 
+def test_an_alarm_is_a_healthy_joint_announced_failed_whatever_the_path() -> None:
+    """False alarms (no failure active) and wrong-joint detections (another joint failed) count
+    each time a healthy joint is announced anything else: a detection ("pending") or a
+    probation's direct verdict; the mode changes that follow an alarm do not count again."""
+    from ftc_opt.app.campaign.detection import false_alarms
+
+    def d(t: float, joint: str, mode: str) -> dict[str, object]:
+        return {"t": t, "joint": joint, "mode": mode, "scale": 1.0}
+
+    rec = {
+        "scenario": {
+            "duration": 4.0,
+            "failures": [{"joint": "elbow_pitch", "mode": "free", "t_fail": 2.0, "t_recover": 3.0}],
+        },
+        "outcome": {
+            "halt": None,
+            "detection": [
+                d(1.0, "wrist_pitch", "pending"),  # false alarm
+                d(1.1, "wrist_pitch", "free"),  # the same alarm resolved
+                d(1.5, "wrist_pitch", "healthy"),
+                d(1.6, "wrist_pitch", "degraded"),  # a probation's verdict: a false alarm
+                d(1.7, "wrist_pitch", "healthy"),
+                d(2.01, "elbow_pitch", "pending"),  # the true failure
+                d(2.02, "elbow_pitch", "free"),
+                d(2.5, "shoulder_yaw", "degraded"),  # wrong joint, directly
+                d(2.6, "shoulder_yaw", "healthy"),
+                d(2.7, "shoulder_yaw", "pending"),  # wrong joint
+                d(3.01, "elbow_pitch", "healthy"),
+                d(3.5, "elbow_pitch", "pending"),  # false alarm after the recovery
+            ],
+        },
+    }
+    n_false, n_wrong, seconds = false_alarms(rec)
+    assert (n_false, n_wrong) == (3, 2)
+    assert seconds == pytest.approx(3.0)
+
+
 def test_lost_torque_is_what_the_model_does_not_explain() -> None:
     """A locked joint's actuator applies nothing and its brake λ holds: the observer sees
     λ − Γ (Γ the clipped command); a free joint's −Γ. Through the observer's lag K_O Δt = 0.2 a

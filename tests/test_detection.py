@@ -1001,6 +1001,37 @@ def test_a_false_detection_raises_the_threshold_for_a_while() -> None:
         IsolationSettings(false_detection_factor=0.5)
 
 
+def test_a_false_detection_on_probation_announces_a_failure_without_a_new_detection() -> None:
+    """A lasting 5 N m offset judged a false detection (tick 75, healthy at 76), and from then on
+    the actuator at 30 % (5 %) of its 8 N m command, which nearly cancels the offset: without
+    absorbing it is never detected; absorbed, only by a new detection; on probation the fit of
+    the commands since the false detection announces it degraded (free) at once, and the
+    lasting offset alone is still judged false once and left alone."""
+    off = IsolationSettings()
+    assert off.false_detection_probation == 0  # off by default
+    watch = replace(off, false_detection_probation=50)
+    false_once = [(75, JointMode.PENDING), (76, JointMode.HEALTHY)]
+    assert _lasting_offset(watch) == false_once
+
+    def weak(settings: IsolationSettings, fraction: float) -> list[tuple[int, JointMode]]:
+        return _synthetic_joint(
+            settings,
+            300,
+            lambda i, tau: (5.0 if i >= 60 else 0.0) + ((fraction - 1.0) * tau if i >= 76 else 0.0),
+            lambda i: 0.3,
+        )
+
+    for fraction, mode in ((0.3, JointMode.DEGRADED), (0.05, JointMode.FREE)):
+        assert weak(off, fraction) == false_once  # the failure cancels the offset: missed
+        watched = weak(watch, fraction)
+        assert watched[:2] == false_once and watched[2][1] is mode and watched[2][0] < 85
+        assert {m for _, m in watched[2:]} == {mode}  # no new detection, never healthy again
+        absorbed = weak(replace(off, absorb_false_detections=True), fraction)
+        assert absorbed[2][1] is JointMode.PENDING and absorbed[2][0] > watched[2][0]
+    with pytest.raises(DetectionConfigError, match="false_detection_probation"):
+        IsolationSettings(false_detection_probation=True)
+
+
 def test_lock_window_waits_only_for_a_joint_still_over_three_samples() -> None:
     """A joint is waited for when its newest three samples (and its last encoder difference) are
     still and an older one of the window is not; two still samples are not enough (one could be

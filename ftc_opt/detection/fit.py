@@ -182,11 +182,12 @@ class ChainResponse:
 
 
 class RecoveryWatch:
-    """A joint announced healthy again after a failure, watched for ``ticks`` ticks with its
-    residual restarted at its baseline, so that e = (s − 1) φ of the commands since the recovery
-    (with the joint's friction): :meth:`add` returns ŝ of that fit once the commands have
-    excited it (Σ φ² ≥ ``min_excitation``, N² m²), None before; ``left`` counts the ticks down,
-    and ``start`` is the tick of the recovery."""
+    """A joint announced healthy again, after a failure (its residual restarted at its
+    baseline) or after a false detection (its residual taken as the baseline), watched for
+    ``ticks`` ticks, so that e = (s − 1) φ of the commands since then (with the joint's
+    friction): :meth:`add` returns ŝ of that fit once the commands have excited it
+    (Σ φ² ≥ ``min_excitation``, N² m²), None before; ``left`` counts the ticks down, and
+    ``start`` is the tick the watch began."""
 
     def __init__(self, chain: ChainArgs, ticks: int, min_excitation: float, start: int) -> None:
         self.fit = ScaleFit(chain, 1.0, True)

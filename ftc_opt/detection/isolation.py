@@ -54,7 +54,10 @@ is asked of it) and then resolved:
   default) the joint's threshold θ_j is multiplied by ``false_detection_factor`` for that long
   (s): a residual that moves by about θ without a fault is not detected again every few ticks
   (the raised θ also widens the band in which the baseline follows the residual, and the onset
-  scan's cut-off);
+  scan's cut-off); with ``false_detection_probation`` > 0 (off by default) ticks the residual is
+  absorbed as above and the joint is on probation that long, as after a recovery (below): a
+  fresh fit of the commands given since the false detection announces it free or degraded as
+  soon as they excite it and ŝ says so, without a new detection;
 * with torque sensors and ``unheld_ticks`` > 0, a still joint whose sensor reads no held torque
   over the ticks since the onset is announced **free** already after ``unheld_ticks`` ticks if
   ŝ < ``free_scale`` (nothing holds it, so no brake does; any other ŝ waits for the lock
@@ -195,6 +198,7 @@ class IsolationSettings:
     absorb_false_detections: bool = False
     false_detection_hold: float = 0.0
     false_detection_factor: float = 2.0
+    false_detection_probation: int = 0
     history: int = 100
 
     def __post_init__(self) -> None:
@@ -214,8 +218,10 @@ class IsolationSettings:
                 "confirm_ticks and lock_ticks must be ≥ 1 and history ≥ 2 ticks, got "
                 f"{self.confirm_ticks}, {self.lock_ticks}, {self.history}"
             )
-        if isinstance(self.lock_wait, bool) or not isinstance(self.lock_wait, int):
-            raise DetectionConfigError(f"lock_wait is a number of ticks, got {self.lock_wait!r}")
+        for name in ("lock_wait", "false_detection_probation"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int):
+                raise DetectionConfigError(f"{name} is a number of ticks, got {v!r}")
         if self.history <= self.lock_ticks + self.lock_wait or not (
             self.unheld_ticks == 0
             or (isinstance(self.unheld_ticks, int) and self.unheld_ticks < self.lock_ticks)
@@ -558,9 +564,12 @@ class FaultIsolator:
         else:
             self.false_detections += 1
             self._raised_until[j] = self._n + self._hold_ticks
-            if s.absorb_false_detections:  # the excursion was not the actuator's: model error
+            watch = s.false_detection_probation
+            if s.absorb_false_detections or watch:  # the excursion was not the actuator's
                 self.baseline[j] = self.residual[j]
             self._set(j, JointMode.HEALTHY)
+            if watch:
+                self._watch[j] = RecoveryWatch(self._chain, watch, float(self._min_exc[j]), self._n)
 
     def _follow(self, j: int, e: float, tau_prev: float, qd: float) -> None:
         s = self.settings

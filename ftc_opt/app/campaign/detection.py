@@ -165,8 +165,12 @@ def false_alarms(rec: dict[str, Any]) -> tuple[int, int, float]:
         if not active(0.5 * (a + b)):
             free_time += b - a
     n_false = n_wrong = 0
+    mode: dict[str, str] = {}  # each joint's announced mode before the decision
     for d in decisions:
-        if d["mode"] != "pending" or d["t"] > t_end:
+        was, mode[d["joint"]] = mode.get(d["joint"], "healthy"), d["mode"]
+        # an alarm: a healthy joint announced anything else (a detection, "pending", or a
+        # probation's verdict)
+        if was != "healthy" or d["mode"] == "healthy" or d["t"] > t_end:
             continue
         act = active(d["t"])
         if not act:
