@@ -198,7 +198,7 @@ class IsolationSettings:
     absorb_false_detections: bool = False
     false_detection_hold: float = 0.0
     false_detection_factor: float = 2.0
-    false_detection_probation: int = 50
+    false_detection_probation: int = 0
     history: int = 100
 
     def __post_init__(self) -> None:
