@@ -29,10 +29,16 @@ from ftc_opt.control.hqp import HqpSettings, gfs_hqp
 from ftc_opt.indices import GfsIndex
 
 
+def _three(**kw: Any) -> HqpSettings:
+    """A candidate with the third (joint damping) level, the default until two_levels_no_box was
+    chosen (results/tuning/hqp_campaign_unboxed): the candidates keep what they were run with."""
+    return HqpSettings(regularisation_level=True, **kw)
+
+
 def _boxed(**kw: Any) -> HqpSettings:
-    """A candidate with the hard limit box on failed joints, the default until no_failed_box was
-    chosen (results/tuning/hqp_campaign): the candidates keep what they were run with."""
-    return HqpSettings(failed_joint_box=True, **kw)
+    """A three-level candidate with the hard limit box on failed joints, the default until
+    no_failed_box was chosen (results/tuning/hqp_campaign)."""
+    return _three(failed_joint_box=True, **kw)
 
 
 CANDIDATES: dict[str, HqpSettings] = {
@@ -43,14 +49,14 @@ CANDIDATES: dict[str, HqpSettings] = {
     "preview_0.2_margin_0.1": _boxed(preview_time=0.2, self_motion_margin=0.1),
     # one QP fewer a tick: the GFS level's damping term regularises (simpler, so placed first)
     "two_levels_no_box": HqpSettings(regularisation_level=False),
-    "no_failed_box": HqpSettings(failed_joint_box=False),
+    "no_failed_box": _three(failed_joint_box=False),
     "hold_failed_100": _boxed(failed_joint_stiffness=100.0, failed_joint_damping=20.0),
-    "hold_failed_100_no_box": HqpSettings(
+    "hold_failed_100_no_box": _three(
         failed_joint_stiffness=100.0, failed_joint_damping=20.0, failed_joint_box=False
     ),
-    "preview_steer_5_no_box": HqpSettings(failed_joint_damping=5.0, failed_joint_box=False),
+    "preview_steer_5_no_box": _three(failed_joint_damping=5.0, failed_joint_box=False),
     "preview_steer_5": _boxed(failed_joint_damping=5.0),
-    "preview_hold_25_no_box": HqpSettings(
+    "preview_hold_25_no_box": _three(
         failed_joint_damping=10.0, failed_joint_stiffness=25.0, failed_joint_box=False
     ),
     "passive_5": _boxed(passive_damping=5.0),
@@ -79,11 +85,11 @@ CANDIDATES: dict[str, HqpSettings] = {
     "barrier_2.5_rate_30": _boxed(speed_barrier=2.5, speed_barrier_rate=30.0),
     # The speed and barrier passes again without the box (no_failed_box chosen since): a free
     # joint now ends its episodes by passing 3 rad/s rather than by the hand's tracking error
-    "barrier_2.8_rate_10_no_box": HqpSettings(speed_barrier=2.8, speed_barrier_rate=10.0),
-    "barrier_2.8_rate_30_no_box": HqpSettings(speed_barrier=2.8, speed_barrier_rate=30.0),
-    "barrier_2.5_rate_30_no_box": HqpSettings(speed_barrier=2.5, speed_barrier_rate=30.0),
-    "anticipated_0.5_self_1.5_no_box": HqpSettings(anticipated_speed=0.5, self_motion_speed=1.5),
-    "anticipated_1.5_self_2.5_no_box": HqpSettings(anticipated_speed=1.5, self_motion_speed=2.5),
+    "barrier_2.8_rate_10_no_box": _three(speed_barrier=2.8, speed_barrier_rate=10.0),
+    "barrier_2.8_rate_30_no_box": _three(speed_barrier=2.8, speed_barrier_rate=30.0),
+    "barrier_2.5_rate_30_no_box": _three(speed_barrier=2.5, speed_barrier_rate=30.0),
+    "anticipated_0.5_self_1.5_no_box": _three(anticipated_speed=0.5, self_motion_speed=1.5),
+    "anticipated_1.5_self_2.5_no_box": _three(anticipated_speed=1.5, self_motion_speed=2.5),
 }
 
 

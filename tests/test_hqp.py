@@ -1,9 +1,10 @@
 """Hierarchical QP: every level against an independent lexicographic solve, constraints, limits,
 task terms against Pinocchio and finite differences, fallbacks and bounded ticks.
 
-The reference (:func:`reference_hqp`) re-implements the three levels of the ``hqp_gfs`` preset
-from their definition alone: Γ = A q̈ + b + g eliminated, each level a QP over q̈ solved by DAQP
-called directly (an active-set solver; the library's default is proxsuite).
+The reference (:func:`reference_hqp`) re-implements the levels of the ``hqp_gfs`` preset (two by
+default, three with ``regularisation_level``) from their definition alone: Γ = A q̈ + b + g
+eliminated, each level a QP over q̈ solved by DAQP called directly (an active-set solver; the
+library's default is proxsuite).
 Each level's optimal image is unique (the task level is strictly convex in J q̈, the GFS level
 in q̈ through its Levenberg-Marquardt term, the last level in q̈), so the whole chain is unique and
 the library must reproduce it.
@@ -192,6 +193,9 @@ def reference_hqp(
     P2 = G.T @ G + mu * np.eye(K)
     x2 = _daqp_level(st, P2, -G.T @ c + mu * s.damping * st.qd, kept, acc, tau, failed)
     assert x2 is not None
+    if not s.regularisation_level:  # two levels: the GFS level's μ term settles the rest
+        res1, res2 = float(np.linalg.norm(J @ x1 - d1)), float(np.linalg.norm(G @ x2 - c))
+        return Reference(res1, res2, x2, st.A @ x2 + st.h, widened)
     kept.append((G, G @ x2))
     # 3. ‖q̈ + K_d q̇ − K_p (q_ref − q)‖² + ε ‖Γ‖², Γ = A q̈ + h
     eps, A, h = s.torque_regularisation, st.A, st.h
@@ -217,12 +221,14 @@ def near_home(name: str, n: int, seed: int):
 
 
 # ---------------------------------------------------------------------- levels
-CASES = {  # failed joints, torque scale, factor on ẍ*, a limit box on the failed joints
-    "full": ((), 1.0, 1.0, False),
-    "failed": ((1,), 1.0, 1.0, False),
-    "failed_boxed": ((1,), 1.0, 1.0, True),
-    "degraded": ((), 0.2, 10.0, False),
-    "failed_degraded": ((1,), 0.2, 10.0, False),
+CASES = {  # failed joints, torque scale, factor on ẍ*, a limit box on the failed joints, levels
+    "full": ((), 1.0, 1.0, False, 2),
+    "failed": ((1,), 1.0, 1.0, False, 2),
+    "failed_boxed": ((1,), 1.0, 1.0, True, 2),
+    "degraded": ((), 0.2, 10.0, False, 2),
+    "failed_degraded": ((1,), 0.2, 10.0, False, 2),
+    "full_three_levels": ((), 1.0, 1.0, False, 3),
+    "failed_degraded_three_levels": ((1,), 0.2, 10.0, False, 3),
 }
 
 
@@ -230,8 +236,8 @@ CASES = {  # failed joints, torque scale, factor on ẍ*, a limit box on the fai
 def test_levels_equal_an_independent_lexicographic_solve(shipped: str, case: str) -> None:
     """Level 1 is as good as alone, level 2 as good as with level 1 kept, and the command is the
     unique lexicographic optimum."""
-    failed, s, gain, box = CASES[case]
-    lex = replace(LEX, failed_joint_box=box)
+    failed, s, gain, box, n_levels = CASES[case]
+    lex = replace(LEX, failed_joint_box=box, regularisation_level=n_levels == 3)
     scale = np.full(K, s)
     assert not lex.self_motion_margin > lex.limit_margin
     st = RobotState(robot(shipped))
@@ -259,6 +265,7 @@ def test_levels_equal_an_independent_lexicographic_solve(shipped: str, case: str
         n += 1
         n_lossy += ref.r_task > 0.1
         levels = res.levels
+        assert len(levels) == n_levels or not res.found
         assert levels[0].name == "hand" and levels[0].found
         assert levels[0].residual == pytest.approx(ref.r_task, abs=TOL_PROX * (1 + ref.r_task))
         # level 1 alone: its QpProblem from level_problem, a fresh backend
@@ -292,7 +299,7 @@ def test_level_objectives_follow_the_spec(shipped: str) -> None:
     torques of the actuated joints."""
     r = robot(shipped)
     model, data, fid = r.model, r.model.createData(), r.ee_frame_id
-    settings = HqpSettings(posture_gain=3.0)
+    settings = HqpSettings(posture_gain=3.0, regularisation_level=True)
     hqp = make_hqp(shipped, settings=settings)
     hqp.reset(r.home)
     st = RobotState(r)

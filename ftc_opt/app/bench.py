@@ -112,9 +112,9 @@ def bench_hqp_tick(
         ref = Regulation(st.update(robot.home, np.zeros(robot.nq)).x + 0.005)(0.0)
         entry: dict[str, Any] = {}
         variants = [(b, b, HqpSettings()) for b in backends or tuple(available_backends())]
-        # The same controller without the strict third level (level 2's damping term carries
-        # its objective): one QP less per tick.
-        variants.append(("proxsuite_2levels", "proxsuite", HqpSettings(regularisation_level=False)))
+        # The same controller with a strict third (joint damping) level, the default before
+        # results/tuning/hqp_campaign_unboxed: one QP more per tick.
+        variants.append(("proxsuite_3levels", "proxsuite", HqpSettings(regularisation_level=True)))
         for key, backend, settings in variants:
             ctrl = gfs_hqp(robot, [1], settings, backend=backend, gfs_index=index)
             ctrl.reset(robot.home)

@@ -8,7 +8,7 @@
 ``osf_fs``      [16]/[17], FS gradient descent Γ_f = −k_f ∂f_g/∂q − d q̇
 ``osf_gfs``     [16]/[17], GFS gradient descent Γ_f = −k_𝓕 ∂𝓕/∂q − d q̇, exact gradient (compiled)
 ``osf_gfs_fd``  as ``osf_gfs`` with the paper's forward-difference gradient (Pinocchio, k + 1 evals)
-``hqp_gfs``     :func:`~ftc_opt.control.hqp.gfs_hqp`: hand > GFS Gauss-Newton > damping
+``hqp_gfs``     :func:`~ftc_opt.control.hqp.gfs_hqp`: hand > GFS Gauss-Newton (joint-damped)
 ``mpc_gfs``     :class:`~ftc_opt.mpc.MpcController`: GfsMPC at 50 Hz over the 500 Hz HQP
 ``mpc_gfs_1s``  as ``mpc_gfs`` with a 1 s horizon (N = 20, Δt = 0.05 s); by name only
 ============== ===============================================================================

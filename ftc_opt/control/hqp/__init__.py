@@ -3,8 +3,8 @@ solver (:mod:`.solver`), composed like an IK library composes tasks and limits.
 
 ``HierarchicalQP(robot, levels=[[task, ...], ...], limits=[...])`` keeps the dynamics and the
 zero torque of the failed joints built in. :func:`gfs_hqp` is the project's GFS controller
-(``hqp_gfs``): hand task > GFS Gauss-Newton reduction > joint damping, within viable joint-limit
-acceleration bounds.
+(``hqp_gfs``): hand task > GFS Gauss-Newton reduction (with a joint-damping regularisation),
+within viable joint-limit acceleration bounds and a speed limit on the self-motion.
 """
 
 from __future__ import annotations
@@ -71,8 +71,15 @@ class HqpSettings:
     of ``experiments/tune_hqp_campaign.py`` (results/tuning/hqp_campaign/chosen.json: the
     preview time, 0.2 s, and no hard box on the failed joints, whose stop is physical;
     results/tuning/hqp_campaign_speed/chosen.json: the self-motion keeps
-    the anticipated, failed and degraded joints under 1 rad/s, :class:`SelfMotionSpeedLimit`);
+    the anticipated, failed and degraded joints under 1 rad/s, :class:`SelfMotionSpeedLimit`;
+    results/tuning/hqp_campaign_unboxed/chosen.json: two levels, no separate damping level);
     results are reported on the ``standard`` campaign, which has its own seed.
+
+    The levels are hand > GFS: the GFS level minimises ‖G q̈ − c‖² + μ‖q̈ + K_d q̇‖², so its μ
+    term (weight ``gfs_levenberg`` ‖G‖²_F) settles the null space the GFS leaves. With
+    ``regularisation_level`` a third level, ‖q̈ + K_d q̇ − K_p (q_ref − q)‖² + ε‖Γ‖² (``damping``,
+    ``posture_gain``, ``torque_regularisation``), settles it instead, with the GFS level's rows
+    kept; ``posture_gain`` and ``torque_regularisation`` act only then.
     """
 
     task: TaskGains = field(default_factory=TaskGains)
@@ -88,7 +95,7 @@ class HqpSettings:
     limit_margin: float = 0.02  # position margin of the hand level's bounds, rad
     self_motion_margin: float = 0.25  # wider margin for the levels below the hand, rad
     gfs_level: bool = True  # False: no GFS level (hand + damping only)
-    regularisation_level: bool = True  # False: rely on the GFS level's μ term (one QP less)
+    regularisation_level: bool = False  # True: a third, joint-damping level (one QP more)
     passive_damping: float = 0.0  # K_f of an optional level on failed joints, 1/s; 0: off
     passive_weight: float = 0.0  # w_f: the GFS level's μ term weighs failed joints (1 + w_f), -
     failed_joint_damping: float = 0.0  # K_d of the failed-joint steering level, 1/s
@@ -131,7 +138,8 @@ def gfs_hqp(
     backend: str = "proxsuite",
     gfs_index: GfsIndex | None = None,
 ) -> HierarchicalQP:
-    """The ``hqp_gfs`` controller: levels hand > [passive] > GFS > damping (see HqpSettings)."""
+    """The ``hqp_gfs`` controller: levels hand > [failed-joint steering] > [passive] > GFS
+    [> damping] (see HqpSettings)."""
     s = settings or HqpSettings()
     index = gfs_index or GfsIndex(robot, list(anticipated), weight=weight)
     limit = JointLimit(
