@@ -8,6 +8,7 @@ MPC solver benchmark, writes ``results/bench/solvers.json`` and refreshes ``docs
 
 from __future__ import annotations
 
+import itertools
 import json
 import time
 from collections.abc import Callable
@@ -94,15 +95,21 @@ def bench_hqp_tick(
     robots: tuple[str, ...] = ("panda", "humanoid_arm"),
     backends: tuple[str, ...] | None = None,
     n: int = 2000,
+    rounds: int = 5,
 ) -> dict[str, Any]:
     """Whole HQP tick: RobotState.update + HierarchicalQP.compute (bounds, GFS residual and
-    Jacobians, every level solved), per robot and QP backend, along a smooth path of states."""
+    Jacobians, every level solved), per robot and QP backend, along a smooth path of states.
+
+    The variants take turns: the path is cut into ``rounds`` parts, and every variant runs one
+    part before any runs the next (each keeping its own controller and warm starts along the
+    whole path), so that a slow spell of the host falls on all of them rather than on one; the
+    first 50 ticks of each variant are left out."""
     from ..control.hqp import HqpSettings, gfs_hqp
     from ..model.selection import JointSelection
     from ..qp import available_backends
     from ..trajectories import Regulation
 
-    out: dict[str, Any] = {"machine": machine_description()}
+    out: dict[str, Any] = {"machine": machine_description(), "rounds": rounds}
     for name in robots:
         robot = load_robot(name)
         st = RobotState(robot)
@@ -115,30 +122,36 @@ def bench_hqp_tick(
         # The same controller with a strict third (joint damping) level, the default before
         # results/tuning/hqp_campaign_unboxed: one QP more per tick.
         variants.append(("proxsuite_3levels", "proxsuite", HqpSettings(regularisation_level=True)))
+        ctrls = {}
         for key, backend, settings in variants:
-            ctrl = gfs_hqp(robot, [1], settings, backend=backend, gfs_index=index)
-            ctrl.reset(robot.home)
-            samples = np.empty(len(states))
-            qp_us = np.empty(len(states))
-            found = 0
-            iters = []
-            clock = time.perf_counter_ns
-            for i, (q, qd) in enumerate(states):
-                t0 = clock()
-                st.update(q, qd)
-                ctrl.compute(st, ref, full, 0.0)
-                samples[i] = (clock() - t0) / 1e3
-                res = ctrl.last_result
-                assert res is not None
-                found += res.found
-                iters.append(sum(lv.iterations for lv in res.levels))
-                qp_us[i] = sum(lv.solve_us for lv in res.levels)
+            ctrls[key] = gfs_hqp(robot, [1], settings, backend=backend, gfs_index=index)
+            ctrls[key].reset(robot.home)
+        samples = {key: np.empty(len(states)) for key in ctrls}
+        qp_us = {key: np.empty(len(states)) for key in ctrls}
+        found = dict.fromkeys(ctrls, 0)
+        iters: dict[str, list[int]] = {key: [] for key in ctrls}
+        clock = time.perf_counter_ns
+        cuts = np.linspace(0, len(states), rounds + 1).astype(int)
+        for lo, hi in itertools.pairwise(cuts):
+            for key, ctrl in ctrls.items():
+                for i in range(lo, hi):
+                    q, qd = states[i]
+                    t0 = clock()
+                    st.update(q, qd)
+                    ctrl.compute(st, ref, full, 0.0)
+                    samples[key][i] = (clock() - t0) / 1e3
+                    res = ctrl.last_result
+                    assert res is not None
+                    found[key] += res.found
+                    iters[key].append(sum(lv.iterations for lv in res.levels))
+                    qp_us[key][i] = sum(lv.solve_us for lv in res.levels)
+        for key, ctrl in ctrls.items():
             entry[key] = {
-                **percentiles(samples[50:]),
-                "qp_solves_median_us": float(np.median(qp_us[50:])),
+                **percentiles(samples[key][50:]),
+                "qp_solves_median_us": float(np.median(qp_us[key][50:])),
                 "levels": len(ctrl.last_result.levels) if ctrl.last_result else 0,
-                "success_rate": found / len(states),
-                "iterations_median": float(np.median(iters)),
+                "success_rate": found[key] / len(states),
+                "iterations_median": float(np.median(iters[key])),
             }
         entry["components"] = {
             "numeric_terms": time_calls(partial(st.update, robot.home, np.zeros(robot.nq)), n),
@@ -305,7 +318,7 @@ def main(argv: list[str] | None = None) -> int:
         data = bench_hqp_tick(n=args.n)
         path = write_json(data, args.out / "hqp_tick.json")
         for robot, e in data.items():
-            if robot == "machine":
+            if not isinstance(e, dict):  # machine, rounds
                 continue
             for backend, b in e.items():
                 if backend == "components":
