@@ -622,6 +622,36 @@ def test_a_joint_announced_free_early_is_waited_for_before_its_lock_is_decided()
     assert waited[:2] == early and waited[-1] == (102 + 10 - 1, JointMode.LOCKED)
 
 
+def test_probation_with_torque_sensing_leaves_the_baseline_alone() -> None:
+    """A 1 N m mismatch for 10 ticks on a healthy joint with torque sensors, judged false: the
+    mismatch has no memory, so the filter restarts from the newest reading and nothing is
+    absorbed, on probation too (absorbing the filtered, still rising value would leave a lasting
+    offset, as ``absorb_false_detections`` does)."""
+    from ftc_opt.detection import FaultIsolator
+
+    r = robot(ROBOT)
+    k, dt = r.nq, 0.002
+
+    def run(settings: IsolationSettings) -> tuple[list[JointMode], float]:
+        iso = FaultIsolator(r, settings, dt=dt, torque_sensing=True)
+        q, zeros, tau = r.home.copy(), np.zeros(k), np.zeros(k)
+        tau[3] = 8.0
+        for i in range(200):
+            qd, m = zeros.copy(), zeros.copy()
+            qd[3] = 0.3
+            q[3] += 0.3 * dt
+            if 60 <= i < 70:
+                m[3] = 1.0
+            iso.update(i * dt, q.copy(), qd, m, tau, tau)
+        return [d.mode for d in iso.decisions if d.joint == 3], float(iso.baseline[3])
+
+    modes, baseline = run(replace(TORQUE_SENSOR_ISOLATION, false_detection_probation=50))
+    assert modes and modes[-1] is JointMode.HEALTHY and JointMode.PENDING in modes
+    assert baseline == 0.0
+    _, absorbed = run(replace(TORQUE_SENSOR_ISOLATION, absorb_false_detections=True))
+    assert abs(absorbed) > 0.05
+
+
 def test_held_torque_is_what_the_actuator_does_not_explain() -> None:
     """Ten readings of a still joint under a probe that flips after seven ticks (±2.6 N m),
     noise θ₀/3 = 0.05 N m: a degraded actuator (a = 0.2) friction keeps still reads a τ, whose
@@ -1028,8 +1058,11 @@ def test_a_false_detection_on_probation_announces_a_failure_without_a_new_detect
         assert {m for _, m in watched[2:]} == {mode}  # no new detection, never healthy again
         absorbed = weak(replace(off, absorb_false_detections=True), fraction)
         assert absorbed[2][1] is JointMode.PENDING and absorbed[2][0] > watched[2][0]
-    with pytest.raises(DetectionConfigError, match="false_detection_probation"):
-        IsolationSettings(false_detection_probation=True)
+    for bad in (True, 2.5):
+        with pytest.raises(DetectionConfigError, match="false_detection_probation"):
+            IsolationSettings(false_detection_probation=bad)
+    with pytest.raises(DetectionConfigError, match="recovery_probation"):
+        IsolationSettings(recovery_probation=2.5)
 
 
 def test_lock_window_waits_only_for_a_joint_still_over_three_samples() -> None:

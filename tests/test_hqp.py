@@ -292,6 +292,15 @@ def test_levels_equal_an_independent_lexicographic_solve(shipped: str, case: str
         assert n_lossy >= n // 2  # the torque limits really do cost task accuracy here
 
 
+def test_the_preset_has_two_levels_by_default() -> None:
+    """hqp_gfs is hand > GFS (chosen on the tuning campaign); the damping level is an option."""
+    r = robot("panda")
+    index = gfs("panda", ANTICIPATED)
+    assert gfs_hqp(r, list(ANTICIPATED), gfs_index=index).level_names == ["hand", "gfs"]
+    three = gfs_hqp(r, list(ANTICIPATED), HqpSettings(regularisation_level=True), gfs_index=index)
+    assert three.level_names == ["hand", "gfs", "damping"]
+
+
 def test_level_objectives_follow_the_spec(shipped: str) -> None:
     """Task terms: hand (J, ẍ* − J̇q̇) from Pinocchio; damping (I, −K_d q̇ + K_p Δq);
     level_problem: ½q̈ᵀHq̈ + gᵀq̈ = ½(‖Cq̈ − d‖² + μ‖q̈ − r‖² + ε‖Aq̈ + h‖²) + const, the equality

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from .. import atomic
+from ..errors import ShapeError
 from ..indices import GfsIndex
 from ..machine import machine_description
 from ..model.robot import load_robot
@@ -104,6 +105,10 @@ def bench_hqp_tick(
     part before any runs the next (each keeping its own controller and warm starts along the
     whole path), so that a slow spell of the host falls on all of them rather than on one; the
     first 50 ticks of each variant are left out."""
+    if isinstance(rounds, bool) or not isinstance(rounds, int) or rounds < 1:
+        raise ShapeError(f"rounds must be an int ≥ 1, got {rounds!r}")
+    if isinstance(n, bool) or not isinstance(n, int) or n < max(51, rounds):
+        raise ShapeError(f"n must be an int ≥ max(51, rounds) ticks, got {n!r}")
     from ..control.hqp import HqpSettings, gfs_hqp
     from ..model.selection import JointSelection
     from ..qp import available_backends

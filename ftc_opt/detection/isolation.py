@@ -55,9 +55,13 @@ is asked of it) and then resolved:
   (s): a residual that moves by about θ without a fault is not detected again every few ticks
   (the raised θ also widens the band in which the baseline follows the residual, and the onset
   scan's cut-off); with ``false_detection_probation`` > 0 (off by default) ticks the residual is
-  absorbed as above and the joint is on probation that long, as after a recovery (below): a
-  fresh fit of the commands given since the false detection announces it free or degraded as
-  soon as they excite it and ŝ says so, without a new detection;
+  absorbed as above (not with torque sensing, whose filter restarts from the newest mismatch
+  instead) and the joint is on probation that long, as after a recovery (below): a fresh fit of
+  the commands given since the false detection announces it free or degraded as soon as they
+  excite it and ŝ says so, without a new detection (the absorbed residual may still be moving
+  through the observer's and the filter's lags, and the fit then reads the rest of that motion
+  as a fraction of the commands: a model error that ends just after it can be announced as a
+  degraded actuator without crossing the threshold again);
 * with torque sensors and ``unheld_ticks`` > 0, a still joint whose sensor reads no held torque
   over the ticks since the onset is announced **free** already after ``unheld_ticks`` ticks if
   ŝ < ``free_scale`` (nothing holds it, so no brake does; any other ŝ waits for the lock
@@ -218,7 +222,7 @@ class IsolationSettings:
                 "confirm_ticks and lock_ticks must be ≥ 1 and history ≥ 2 ticks, got "
                 f"{self.confirm_ticks}, {self.lock_ticks}, {self.history}"
             )
-        for name in ("lock_wait", "false_detection_probation"):
+        for name in ("lock_wait", "recovery_probation", "false_detection_probation"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int):
                 raise DetectionConfigError(f"{name} is a number of ticks, got {v!r}")
@@ -377,7 +381,7 @@ class FaultIsolator:
         self._fits: dict[int, ScaleFit] = {}
         self._provisional: set[int] = set()  # announced free before the end of the lock window
         self._probe_fits: dict[int, ScaleFit] = {}
-        self._watch: dict[int, RecoveryWatch] = {}  # on probation after a recovery
+        self._watch: dict[int, RecoveryWatch] = {}  # on probation (recovery, false detection)
         self._since: dict[int, int] = {}  # tick of the last mode change
         self._announced_scale = np.ones(k)
         self._onset = np.zeros(k, dtype=int)  # tick k₀ at which the fault began
@@ -565,7 +569,8 @@ class FaultIsolator:
             self.false_detections += 1
             self._raised_until[j] = self._n + self._hold_ticks
             watch = s.false_detection_probation
-            if s.absorb_false_detections or watch:  # the excursion was not the actuator's
+            absorb = s.absorb_false_detections or (watch and not self.torque_sensing)
+            if absorb:  # the excursion was not the actuator's: model error
                 self.baseline[j] = self.residual[j]
             self._set(j, JointMode.HEALTHY)
             if watch:

@@ -23,10 +23,11 @@ window; the episode records it as ``lost_torque`` (its maximum and the first tim
 from that time as well as from the failure. Locked failures of episodes that did not record the
 brake's torque (``source`` not ``"brake"``) are always counted.
 
-False alarms: ``pending`` decisions made while no failure is active anywhere in the arm
-(failure-free time: before the first failure, and after every failure has recovered), over
-``healthy_seconds`` of such time watched; detections on a healthy joint while another one has
-failed are counted apart (``wrong_joint``).
+False alarms: a healthy joint announced anything other than healthy (a detection, or a
+probation's verdict) while no failure is active anywhere in the arm (failure-free time: before
+the first failure, and after every failure has recovered), over ``healthy_seconds`` of such time
+watched; such announcements on a healthy joint while another one has failed are counted apart
+(``wrong_joint``).
 """
 
 from __future__ import annotations
@@ -144,8 +145,8 @@ def failure_events(rec: dict[str, Any]) -> list[dict[str, Any]]:
 
 
 def false_alarms(rec: dict[str, Any]) -> tuple[int, int, float]:
-    """(false alarms in failure-free time, detections of a healthy joint during a failure,
-    failure-free seconds watched) of one episode."""
+    """(false alarms in failure-free time, announcements of a healthy joint as failed during
+    another's failure, failure-free seconds watched) of one episode (module docstring)."""
     decisions = rec["outcome"].get("detection")
     if decisions is None:
         return 0, 0, 0.0
@@ -318,8 +319,8 @@ def detection_markdown(summary: dict[str, Any]) -> str:
     lines += [
         "",
         f"False alarms in failure-free time: **{summary['false_alarms']}** over "
-        f"{summary['healthy_seconds']:.0f} s watched; detections of a healthy joint while another "
-        f"had failed: {summary['wrong_joint']}.",
+        f"{summary['healthy_seconds']:.0f} s watched; a healthy joint announced failed while "
+        f"another had failed: {summary['wrong_joint']}.",
     ]
     surv = summary.get("survival")
     if surv:

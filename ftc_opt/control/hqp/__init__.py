@@ -79,17 +79,18 @@ class HqpSettings:
     term (weight ``gfs_levenberg`` ‖G‖²_F) settles the null space the GFS leaves. With
     ``regularisation_level`` a third level, ‖q̈ + K_d q̇ − K_p (q_ref − q)‖² + ε‖Γ‖² (``damping``,
     ``posture_gain``, ``torque_regularisation``), settles it instead, with the GFS level's rows
-    kept; ``posture_gain`` and ``torque_regularisation`` act only then.
+    kept; ``posture_gain`` and ``torque_regularisation`` act only then, or without the GFS
+    level (``gfs_level`` False: hand > damping).
     """
 
     task: TaskGains = field(default_factory=TaskGains)
     preview_time: float = 0.2  # T_p of the GFS Gauss-Newton step, s
     gfs_reduction: float = 1.0  # α: the GFS level asks ẍ_f⁺ = (1 − α) ẍ_f over the preview, -
     gfs_levenberg: float = 1e-2  # μ of the GFS level, relative to ‖G‖²_F, -
-    damping: float = 5.0  # K_d of the damping level (and of the GFS level's μ term), 1/s
-    posture_gain: float = 0.0  # K_p of the damping level, 1/s²
+    damping: float = 5.0  # K_d of the GFS level's μ term (and of the damping level), 1/s
+    posture_gain: float = 0.0  # K_p of the damping level (if any), 1/s²
     task_levenberg: float = 1e-10  # μ of the hand level's uniqueness damping, -
-    torque_regularisation: float = 1e-6  # ε of the damping level, (rad/s²)² per (N m)²
+    torque_regularisation: float = 1e-6  # ε of the damping level (if any), (rad/s²)²/(N m)²
     limit_dt: float = 0.002  # step of the joint-limit bounds, s (the control period)
     brake_acceleration: float = 20.0  # a_brake of the joint-limit bounds, rad/s²
     limit_margin: float = 0.02  # position margin of the hand level's bounds, rad
