@@ -397,7 +397,9 @@ class FaultIsolator:
         """ŝ of joint j's ``fit``, None without a fit or while it lacks excitation."""
         return fit.scale(float(self._min_exc[j])) if fit is not None else None
 
-    def _set(self, j: int, mode: JointMode, scale: float = 1.0) -> None:
+    def _set(self, j: int, mode: JointMode, scale: float = 1.0, watch: int = 0) -> None:
+        """Announce joint j in ``mode``; a healthy joint is put on probation for
+        ``recovery_probation`` ticks after a recovery, or ``watch`` ticks (a false detection)."""
         recovered = mode is JointMode.HEALTHY and self.modes[j] in (
             JointMode.FREE,
             JointMode.LOCKED,
@@ -426,8 +428,8 @@ class FaultIsolator:
             ):
                 restart = self.baseline[j]  # the observer's residual restarts there too
                 self.restarts.append((j, float(restart)))
-            if recovered and self.settings.recovery_probation:
-                ticks = self.settings.recovery_probation
+            ticks = self.settings.recovery_probation if recovered else watch
+            if ticks:
                 self._watch[j] = RecoveryWatch(self._chain, ticks, float(self._min_exc[j]), self._n)
             if restart is not None:
                 for st in self._stages:
@@ -569,12 +571,9 @@ class FaultIsolator:
             self.false_detections += 1
             self._raised_until[j] = self._n + self._hold_ticks
             watch = s.false_detection_probation
-            absorb = s.absorb_false_detections or (watch and not self.torque_sensing)
-            if absorb:  # the excursion was not the actuator's: model error
-                self.baseline[j] = self.residual[j]
-            self._set(j, JointMode.HEALTHY)
-            if watch:
-                self._watch[j] = RecoveryWatch(self._chain, watch, float(self._min_exc[j]), self._n)
+            if s.absorb_false_detections or (watch > 0 and not self.torque_sensing):
+                self.baseline[j] = self.residual[j]  # the excursion was not the actuator's
+            self._set(j, JointMode.HEALTHY, watch=watch)
 
     def _follow(self, j: int, e: float, tau_prev: float, qd: float) -> None:
         s = self.settings
