@@ -11,6 +11,8 @@
                                          ticks show (the isolator's locked test)
 :mod:`~ftc_opt.detection.fit`            the delivered torque fraction ŝ, least squares
                                          through the residual's filter chain
+:mod:`~ftc_opt.detection.probing`        :class:`ActiveProbe`: torque demands on healthy
+                                         joints the commands leave unexcited
 :mod:`~ftc_opt.detection.controller`     :class:`ObservedController`: any controller driven by
                                          the estimated actuation instead of the oracle's
 =======================================  ===================================================
@@ -25,12 +27,14 @@ from .isolation import (
     JointMode,
 )
 from .observer import MomentumObserver
+from .probing import ActiveProbe
 from .sensing import ENCODER_19_BIT, TORQUE_SENSOR_NOISE, EncoderSensor, SensorModel
 
 __all__ = [
     "ENCODER_19_BIT",
     "TORQUE_SENSOR_ISOLATION",
     "TORQUE_SENSOR_NOISE",
+    "ActiveProbe",
     "Decision",
     "EncoderSensor",
     "FaultIsolator",

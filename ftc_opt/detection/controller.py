@@ -10,6 +10,11 @@ given at the next tick. The joints the wrapped controller anticipates (its GFS) 
 with the oracle. ``sensor``: the :class:`~.sensing.SensorModel` of the encoders the state comes
 from, whose velocity lag the observer then matches (None: exact velocities).
 
+With ``active_probe`` > 0 in the settings, a wrapped controller that takes torque demands
+(``set_torque_demand``: :class:`~ftc_opt.control.hqp.HierarchicalQP`, the MPC's HQP) is asked
+for the :class:`~.probing.ActiveProbe`'s torques while every joint is announced healthy; other
+controllers are not probed (:attr:`ObservedController.probing` is None).
+
 When that model has joint torque sensors, no observer runs: the isolator reads the mismatch
 m = τ̃ − τ between the state's measured torque (``RobotState.tau_measured``, which the episode
 runner fills from the sensor) and the previous command, with the settings
@@ -30,6 +35,7 @@ from ..model.state import RobotState
 from ..trajectories import TaskReference
 from .isolation import TORQUE_SENSOR_ISOLATION, FaultIsolator, IsolationSettings
 from .observer import MomentumObserver
+from .probing import ActiveProbe
 from .sensing import SensorModel
 
 
@@ -63,6 +69,11 @@ class ObservedController(Controller):
         self._tau_prev = np.zeros(self.k)
         self._mismatch = np.zeros(self.k)
         self._tau_max = inner.robot.tau_max
+        self._set_demand = getattr(inner, "set_torque_demand", None)
+        self.probing: ActiveProbe | None = None
+        """The active probe (None: off, or a wrapped controller without torque demands)."""
+        if self.settings.active_probe > 0.0 and callable(self._set_demand):
+            self.probing = ActiveProbe(inner.robot, self.settings, dt)
 
     def set_trajectory(self, trajectory: Any) -> None:
         """Hand the reference to a predictive wrapped controller (see ``give_preview``)."""
@@ -77,6 +88,8 @@ class ObservedController(Controller):
             self.observer.reset()
         self.isolator.reset()
         self._tau_prev[:] = 0.0
+        if self.probing is not None:
+            self.probing.reset()
 
     def decision_records(self) -> list[dict[str, object]]:
         """Every decision of the isolator so far, as JSON records with joint names."""
@@ -108,6 +121,10 @@ class ObservedController(Controller):
             np.subtract(st.tau_measured, self._tau_prev, out=self._mismatch)
             m = self._mismatch
             est = self.isolator.update(t, st.q, st.qd, m, self._tau_prev, self._tau_prev)
+        if self.probing is not None:
+            demand = self.probing.demand(self.isolator.all_healthy, self._tau_prev, st)
+            assert callable(self._set_demand)
+            self._set_demand(*(demand or (None,)))
         tau = self.inner.compute(st, ref, est, t)
         self.xdd_star[:] = self.inner.xdd_star
         np.add(tau, self.isolator.probe(t), out=self.tau)

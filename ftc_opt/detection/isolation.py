@@ -167,7 +167,8 @@ class Decision:
 
 @dataclass(frozen=True)
 class IsolationSettings:
-    """Thresholds and times of :class:`FaultIsolator` (module docstring; N m, s, rad)."""
+    """Thresholds and times of :class:`FaultIsolator` (module docstring; N m, s, rad), and of
+    the :class:`~.probing.ActiveProbe` (``active_probe`` > 0; off by default)."""
 
     observer_gain: float = 100.0
     residual_time: float = 0.005
@@ -203,6 +204,9 @@ class IsolationSettings:
     false_detection_hold: float = 0.0
     false_detection_factor: float = 2.0
     false_detection_probation: int = 0
+    active_probe: float = 0.0
+    active_probe_period: float = 0.06
+    active_probe_acceleration: float = 10.0
     history: int = 100
 
     def __post_init__(self) -> None:
@@ -437,6 +441,11 @@ class FaultIsolator:
                 self.residual[j] = restart
         self.decisions.append(Decision(self._t, j, mode, float(scale)))
         self.actuation = announced(self.robot, self.modes, self._announced_scale, self.actuation)
+
+    @property
+    def all_healthy(self) -> bool:
+        """Whether every joint is announced healthy (none detected, pending or failed)."""
+        return bool(self._healthy.all())
 
     # ------------------------------------------------------------------ per tick
     def probe(self, t: float) -> Array:

@@ -201,6 +201,11 @@ class MpcController(Controller):
         """Give the MPC the whole hand reference (else it extrapolates the current sample)."""
         self.trajectory = trajectory
 
+    def set_torque_demand(self, joint: int | None, torque: float = 0.0) -> None:
+        """The HQP's torque demand (:meth:`HierarchicalQP.set_torque_demand`); in mode
+        ``"alone"`` the plan's torques are applied and the demand has no effect."""
+        self.hqp.set_torque_demand(joint, torque)
+
     def reset(self, q0: Array) -> None:
         super().reset(q0)
         self.mpc.reset()

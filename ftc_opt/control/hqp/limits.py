@@ -17,7 +17,7 @@ from __future__ import annotations
 import hashlib
 import math
 from abc import ABC, abstractmethod
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from typing import Any
 
 import casadi as ca
@@ -329,3 +329,40 @@ class FailedJointSpeedLimit(Limit):
         self._ub[watched] = self.rate * (self.speed - qd)
         self._lb[watched] = -self.rate * (self.speed + qd)
         return self._lb, self._ub
+
+
+def first_level_box(
+    limits: Sequence[Limit], ctx: TickContext, lb: Array, ub: Array
+) -> tuple[Array, Array]:
+    """The intersection of every limit's box for the first level, written into (lb, ub) and
+    returned (±inf without limits)."""
+    lb[:] = -np.inf
+    ub[:] = np.inf
+    for lim in limits:
+        lo, hi = lim.bounds(ctx)
+        np.maximum(lb, lo, out=lb)
+        np.minimum(ub, hi, out=ub)
+    return lb, ub
+
+
+def lower_level_box(
+    limits: Sequence[Limit],
+    ctx: TickContext,
+    lb: Array,
+    ub: Array,
+    qdd_top: Array,
+    out: tuple[Array, Array],
+) -> tuple[Array, Array]:
+    """The levels' box below the first, written into ``out``: the first level's box (lb, ub)
+    within the limits' tighter boxes, widened to contain the first level's solution
+    ``qdd_top`` (so that its optimum stays feasible)."""
+    lo, hi = out
+    lo[:], hi[:] = lb, ub
+    for lim in limits:
+        box = lim.lower_level_bounds(ctx)
+        if box is not None:
+            np.maximum(lo, box[0], out=lo)
+            np.minimum(hi, box[1], out=hi)
+    np.minimum(lo, qdd_top, out=lo)
+    np.maximum(hi, qdd_top, out=hi)
+    return lo, hi

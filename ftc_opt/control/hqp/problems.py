@@ -7,11 +7,13 @@ torque rows −τ_lim − h ≤ A_U q̈ ≤ τ_lim − h of the actuated joints 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
+from ...errors import ShapeError
 from ...model.selection import JointSelection
 from ...model.state import RobotState
 from ...qp import QpProblem
@@ -169,3 +171,51 @@ def relaxation_qp(
         lb=np.concatenate([np.full(k, -big), lo]),
         ub=np.concatenate([np.full(k, big), hi]),
     )
+
+
+class TorqueDemand:
+    """A demand on one actuated joint's torque at the levels below the first: Γ_j ≥ p (p > 0)
+    or Γ_j ≤ p (p < 0), N m, within its limits (its torque row l ≤ A_j q̈ ≤ u, Γ_j = A_j q̈ + h_j,
+    narrowed to p − h_j ≤ A_j q̈ or A_j q̈ ≤ p − h_j).
+
+    An active fault probe: a failure that the commands never excite is invisible to an
+    observer. The hand level does not see the demand, so it is met in the hand task's null
+    space; :class:`~.solver.HierarchicalQP` solves a level that cannot meet it again without it
+    (``HqpResult.demand_met`` False).
+    """
+
+    def __init__(self, k: int) -> None:
+        self.k = k
+        self.joint: int | None = None
+        self.torque = 0.0
+
+    def set(self, joint: int | None, torque: float = 0.0) -> None:
+        """Demand ``torque`` (N m, finite) of ``joint`` (an index); None: no demand."""
+        if joint is None:
+            self.joint = None
+            return
+        if isinstance(joint, bool) or not isinstance(joint, (int, np.integer)):
+            raise ShapeError(f"the demanded joint must be an index 0..{self.k - 1}, got {joint!r}")
+        if not 0 <= joint < self.k:
+            raise ShapeError(f"the demanded joint must be an index 0..{self.k - 1}, got {joint}")
+        p = float(torque)
+        if not math.isfinite(p):
+            raise ShapeError(f"the demanded torque must be finite (N m), got {torque!r}")
+        self.joint, self.torque = int(joint), p
+
+    def row(self, act: JointSelection) -> int:
+        """The demanded joint's torque row under ``act`` (−1: no demand, or the joint failed)."""
+        if self.joint is None:
+            return -1
+        U = act.index.actuated
+        row = int(np.searchsorted(U, self.joint))
+        return row if row < U.shape[0] and U[row] == self.joint else -1
+
+    def apply(self, prob: QpProblem, row: int, st: RobotState) -> None:
+        """Narrow torque row ``row`` of ``prob`` to the demand (kept within l ≤ u)."""
+        assert self.joint is not None
+        bound = self.torque - st.h[self.joint]
+        if self.torque > 0.0:
+            prob.l[row] = min(max(prob.l[row], bound), prob.u[row])
+        elif self.torque < 0.0:
+            prob.u[row] = max(min(prob.u[row], bound), prob.l[row])

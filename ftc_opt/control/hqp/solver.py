@@ -12,6 +12,10 @@ joint-space inertia, h = b + g). Constraints of every level, never relaxed:
 * limits            lb ≤ q̈ ≤ ub, the intersection of every :class:`~.limits.Limit`'s box; if
                     the box conflicts with the constraints above it is widened by the smallest
                     slack (one extra QP, reported as ``limit_slack``).
+* torque demand     optionally (:meth:`HierarchicalQP.set_torque_demand`), on the levels below
+                    the first only, Γ_j ≥ p (p > 0) or Γ_j ≤ p (p < 0) on one actuated joint j:
+                    an active fault probe, met by the hand task's null space. A level that
+                    cannot meet it is solved again without it (``HqpResult.demand_met`` False).
 
 Levels are solved lexicographically: level j minimises the sum of its tasks' least-squares terms
 (:mod:`.tasks`) subject to the constraints and to C_i q̈ = C_i q̈* for every level i above it
@@ -49,8 +53,8 @@ from ...model.state import RobotState
 from ...qp import QpBackend, QpProblem, QpSolution, QpStatus, make_backend
 from ...trajectories import TaskReference
 from ..base import Controller, TaskGains
-from .limits import Limit
-from .problems import flat_level_problem, level_qp, relaxation_qp, torque_rows
+from .limits import Limit, first_level_box, lower_level_box
+from .problems import TorqueDemand, flat_level_problem, level_qp, relaxation_qp, torque_rows
 from .tasks import GfsTask, Task, TaskTerms, TickContext
 
 Array = NDArray[np.float64]
@@ -132,6 +136,7 @@ class HqpResult:
     levels: list[LevelResult]
     limit_slack: float  # ‖widening of the limit box‖∞, rad/s² (0 when it was feasible)
     total_us: float
+    demand_met: bool | None = None  # the torque demand held at every level (None: no demand)
 
 
 class HierarchicalQP(Controller):
@@ -211,6 +216,8 @@ class HierarchicalQP(Controller):
         self._scratch = RobotState(robot)  # the state of warm_up's throwaway tick
         self.last_result: HqpResult | None = None
         self._rows: tuple[Array, Array, Array] | None = None  # this tick's torque rows
+        self.demand = TorqueDemand(k)
+        """The torque demand of :meth:`set_torque_demand` (none by default)."""
         self._new_backends()
 
     def _outer_limit(self, backend: QpBackend, iterations: int) -> int:
@@ -237,10 +244,18 @@ class HierarchicalQP(Controller):
         self._tau_lim_base[:] = s * self.robot.tau_max
         self._tau_lim[:] = self._tau_lim_base
 
+    def set_torque_demand(self, joint: int | None, torque: float = 0.0) -> None:
+        """From the next tick on, the levels below the first keep Γ_j ≥ ``torque`` (N m) when it
+        is positive and Γ_j ≤ ``torque`` when negative, on ``joint`` while it is actuated; None:
+        no demand (the default, and after :meth:`reset`). An active fault probe
+        (:class:`~.problems.TorqueDemand`, :class:`~ftc_opt.detection.probing.ActiveProbe`)."""
+        self.demand.set(joint, torque)
+
     def reset(self, q0: Array) -> None:
-        """Forget the episode before one starting at q0 (rad): tasks, warm starts, last result;
-        one throwaway tick at (q0, q̇ = 0) first (:meth:`warm_up`)."""
+        """Forget the episode before one starting at q0 (rad): tasks, warm starts, last result,
+        torque demand; one throwaway tick at (q0, q̇ = 0) first (:meth:`warm_up`)."""
         super().reset(q0)
+        self.demand.set(None)
         q = as_vector(q0, self.k, "q0")
         self.warm_up(q)
         for lv in self.levels:
@@ -265,29 +280,12 @@ class HierarchicalQP(Controller):
     # ------------------------------------------------------------------ problem building
     def limit_box(self, ctx: TickContext) -> tuple[Array, Array]:
         """Intersection of every limit's box for the first level (±inf without limits)."""
-        self._lb[:] = -np.inf
-        self._ub[:] = np.inf
-        for lim in self.limits:
-            lo, hi = lim.bounds(ctx)
-            np.maximum(self._lb, lo, out=self._lb)
-            np.minimum(self._ub, hi, out=self._ub)
-        return self._lb, self._ub
+        return first_level_box(self.limits, ctx, self._lb, self._ub)
 
     def _lower_box(
         self, ctx: TickContext, lb: Array, ub: Array, qdd_top: Array
     ) -> tuple[Array, Array]:
-        """The levels' box below the first: the limits' tighter boxes, widened to contain the
-        first level's solution (so its optimum stays feasible)."""
-        lo, hi = self._lb_low, self._ub_low
-        lo[:], hi[:] = lb, ub
-        for lim in self.limits:
-            box = lim.lower_level_bounds(ctx)
-            if box is not None:
-                np.maximum(lo, box[0], out=lo)
-                np.minimum(hi, box[1], out=hi)
-        np.minimum(lo, qdd_top, out=lo)
-        np.maximum(hi, qdd_top, out=hi)
-        return lo, hi
+        return lower_level_box(self.limits, ctx, lb, ub, qdd_top, (self._lb_low, self._ub_low))
 
     def level_terms(self, ctx: TickContext, level: int) -> list[TaskTerms]:
         """The terms of every task of one level at this tick."""
@@ -333,6 +331,7 @@ class HierarchicalQP(Controller):
         kept: Sequence[tuple[Array, Array]],
         lb: Array,
         ub: Array,
+        demand_row: int = -1,
     ) -> tuple[QpProblem, QpSolution]:
         n_eq = len(ctx.actuation.failed) + sum(C.shape[0] for C, _ in kept)
         n_u = len(ctx.actuation.actuated)
@@ -342,6 +341,8 @@ class HierarchicalQP(Controller):
             entry = self._problems[key] = flat_level_problem(self.k, n_eq, n_u)
         prob, buf = entry
         level_qp(ctx.state, ctx.actuation, terms, kept, lb, ub, self._tau_lim, prob, self._rows)
+        if demand_row >= 0:
+            self.demand.apply(prob, demand_row, ctx.state)
         # a NaN reference or state: no solver is asked (bounded tick)
         if not math.isfinite(float(buf.sum())) or _box_has_nan(lb, ub):
             return prob, QpSolution(False, "not finite", np.zeros(self.k), code=QpStatus.NOT_FINITE)
@@ -390,9 +391,16 @@ class HierarchicalQP(Controller):
         z: Array | None = None
         status = HqpStatus.SOLVED
         fallback_level: str | None = None
+        demand_row = self.demand.row(actuation)
+        demand_met: bool | None = None if demand_row < 0 else True
         for i in range(len(self.levels)):
             terms = self.level_terms(ctx, i)
-            _, sol = self._solve_level(i, ctx, terms, kept, lb, ub)
+            row = demand_row if i > 0 else -1
+            _, sol = self._solve_level(i, ctx, terms, kept, lb, ub, row)
+            if not sol.found and row >= 0:
+                demand_met = False
+                if self._remaining > 0:  # the level again without the demand
+                    _, sol = self._solve_level(i, ctx, terms, kept, lb, ub)
             if not sol.found and i == 0 and slack == 0.0 and sol.code is not QpStatus.NOT_FINITE:
                 lb, ub, slack = self.limit_relaxation(ctx, lb, ub)
                 _, sol = self._solve_level(i, ctx, terms, kept, lb, ub)
@@ -445,6 +453,7 @@ class HierarchicalQP(Controller):
             levels=results,
             limit_slack=slack,
             total_us=(time.perf_counter_ns() - t0) / 1e3,
+            demand_met=demand_met,
         )
         self.last_result = res
         return res
