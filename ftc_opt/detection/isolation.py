@@ -204,7 +204,7 @@ class IsolationSettings:
     false_detection_hold: float = 0.0
     false_detection_factor: float = 2.0
     false_detection_probation: int = 0
-    active_probe: float = 1.2
+    active_probe: float = 0.0
     active_probe_period: float = 0.06
     active_probe_acceleration: float = 10.0
     history: int = 100
