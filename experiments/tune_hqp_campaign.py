@@ -49,6 +49,10 @@ CANDIDATES: dict[str, HqpSettings] = {
     "preview_0.2_margin_0.1": _boxed(preview_time=0.2, self_motion_margin=0.1),
     # one QP fewer a tick: the GFS level's damping term regularises (simpler, so placed first)
     "two_levels_no_box": HqpSettings(regularisation_level=False),
+    # the defaults (two levels) with still free joints modelled as held by their gearbox
+    # (HeldJoints: q̈ = 0, coupling torque within ±f N m while |q̇| < 0.05 rad/s)
+    "held_0.25": HqpSettings(held_speed=0.05, held_friction=0.25),
+    "held_0.5": HqpSettings(held_speed=0.05, held_friction=0.5),
     "no_failed_box": _three(failed_joint_box=False),
     "hold_failed_100": _boxed(failed_joint_stiffness=100.0, failed_joint_damping=20.0),
     "hold_failed_100_no_box": _three(

@@ -1,6 +1,7 @@
 """Active fault probing: the HQP's torque demand against Pinocchio's forward dynamics, the
 probe's schedule and its null-space authority against a least-norm solve, and a silent free
-failure found by the probe on a short episode."""
+failure found by the probe on a short episode; the HQP's held model of a still free joint
+against Pinocchio's forward dynamics."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import pytest
 from conftest import gfs, random_states, robot
 
 from ftc_opt.app.methods import make_controller
-from ftc_opt.control.hqp import gfs_hqp
+from ftc_opt.control.hqp import HeldJoints, HqpSettings, gfs_hqp
 from ftc_opt.detection import ActiveProbe, IsolationSettings, JointMode, ObservedController
 from ftc_opt.detection.sensing import EncoderSensor, SensorModel
 from ftc_opt.errors import DetectionConfigError, ShapeError
@@ -109,7 +110,9 @@ def test_probe_amplitude_and_authority() -> None:
 
 def test_probe_takes_unexcited_joints_in_turn_and_stops_at_a_detection() -> None:
     r = robot(ROBOT)
-    s = IsolationSettings(active_probe=1.0, active_probe_period=0.008, active_probe_acceleration=1e9)
+    s = IsolationSettings(
+        active_probe=1.0, active_probe_period=0.008, active_probe_acceleration=1e9
+    )
     probe = ActiveProbe(r, s, 0.002)
     assert probe.ticks == 4
     st = RobotState(r).update(r.home, np.zeros(r.nq))
@@ -167,3 +170,56 @@ def test_probe_finds_a_free_failure_its_command_never_excites() -> None:
     assert decisions and {d.joint for d in decisions} == {0}
     assert decisions[-1].mode is JointMode.FREE
     assert 0.3 < decisions[0].t < 0.8
+
+
+def test_held_free_joint_stays_still_within_its_friction_band() -> None:
+    """A still free joint modelled held: q̈_j = 0 and the torque its friction must then supply,
+    A_j q̈ + h_j, within ±f; Pinocchio's ABA with the command plus that friction torque gives
+    back the HQP's q̈ (the held model is consistent with the dynamics)."""
+    r = robot(ROBOT)
+    f = 0.5
+    hqp = gfs_hqp(r, [2], HqpSettings(held_speed=0.05, held_friction=f), gfs_index=gfs(ROBOT, (2,)))
+    act = JointSelection(r.nq, (2,))
+    st = RobotState(r)
+    d = r.model.createData()
+    n_held = 0
+    for q, qd, xdd in random_states(ROBOT, 8, seed=11):
+        qd = 0.1 * qd
+        qd[2] = 0.01  # still: held
+        st.update(q, qd)
+        res = hqp.solve(st, 0.2 * xdd, act)
+        assert res.found and res.tau[2] == 0.0
+        if abs(res.qdd[2]) > 1e-9:
+            continue  # the held model failed at this state: solved with the free one
+        n_held += 1
+        friction = float(st.A[2] @ res.qdd + st.h[2])
+        assert abs(friction) <= f + 1e-6
+        tau = res.tau.copy()
+        tau[2] = friction
+        qdd = pin.aba(r.model, d, q, qd, tau)
+        assert np.allclose(qdd, res.qdd, atol=1e-6 * (1.0 + np.abs(res.qdd).max()))
+    assert n_held >= 4
+    st.update(q, np.where(np.arange(r.nq) == 2, 0.2, qd))  # moving: free again
+    res = hqp.solve(st, np.zeros(3), act)
+    assert res.found
+    assert float(st.A[2] @ res.qdd + st.h[2]) == pytest.approx(0.0, abs=1e-6)
+
+
+def test_held_joints_model_and_validation() -> None:
+    r = robot(ROBOT)
+    st = RobotState(r).update(r.home, np.array([0.0, 0.01, 0.3, 0.0, 0.0, 0.0, 0.0]))
+    act = JointSelection(r.nq, (1, 2, 4)).with_modes(locked=(4,))
+    held = HeldJoints(0.05, 0.5)
+    model, joints = held.model(act, st)
+    assert joints == (1,) and model.locked == (1, 4) and model.failed == act.failed
+    assert held.model(act, st)[0] is model  # cached
+    assert HeldJoints().model(act, st) == (act, ())  # off
+    rows = (np.zeros((1, r.nq)), np.zeros(1), np.zeros(1))
+    held.band_rows(st, (1,), rows)
+    assert np.array_equal(rows[0][0], st.A[1])
+    assert rows[1][0] == pytest.approx(-0.5 - st.h[1]) and rows[2][0] == pytest.approx(
+        0.5 - st.h[1]
+    )
+    for bad in ((-1.0, 0.5), (0.05, float("inf")), (True, 0.5)):
+        with pytest.raises(ShapeError, match="held"):
+            HeldJoints(*bad)  # type: ignore[arg-type]

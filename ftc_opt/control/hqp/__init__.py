@@ -26,6 +26,7 @@ from .limits import (
     SelfMotionSpeedLimit,
     joint_limit_acceleration_bounds,
 )
+from .problems import HeldJoints, TorqueDemand
 from .solver import HierarchicalQP, HqpResult, HqpStatus, LevelResult
 from .tasks import (
     FailedJointTask,
@@ -44,6 +45,7 @@ __all__ = [
     "FailedJointTask",
     "GfsTask",
     "HandTask",
+    "HeldJoints",
     "HierarchicalQP",
     "HqpResult",
     "HqpSettings",
@@ -58,6 +60,7 @@ __all__ = [
     "Task",
     "TaskTerms",
     "TickContext",
+    "TorqueDemand",
     "gfs_hqp",
     "joint_limit_acceleration_bounds",
 ]
@@ -111,6 +114,8 @@ class HqpSettings:
     speed_barrier: float = float("inf")  # v of FailedJointSpeedLimit, rad/s; inf: none
     speed_barrier_rate: float = 10.0  # its γ, 1/s, with γ limit_dt < 1 (hqp_gfs only: the
     # inner HQP of mpc_gfs has its own limits)
+    held_speed: float = 0.0  # a free joint slower than this is modelled held (HeldJoints), rad/s
+    held_friction: float = 0.0  # the friction band of a held joint's coupling torque, N m
 
     def __post_init__(self) -> None:
         b = self.iteration_budget
@@ -207,6 +212,7 @@ def gfs_hqp(
         backend=backend,
         name="hqp_gfs",
         iteration_budget=s.iteration_budget,
+        held=HeldJoints(s.held_speed, s.held_friction),
     )
     ctrl.anticipated = index.selection
     return ctrl

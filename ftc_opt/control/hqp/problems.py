@@ -219,3 +219,49 @@ class TorqueDemand:
             prob.l[row] = min(max(prob.l[row], bound), prob.u[row])
         elif self.torque < 0.0:
             prob.u[row] = max(min(prob.u[row], bound), prob.l[row])
+
+
+class HeldJoints:
+    """Free-swinging joints that are still, modelled as held by their gearbox's friction.
+
+    A free joint's model A_F q̈ + h_F = 0 has no friction; a back-driven gearbox holds a joint
+    that gravity and the coupling barely load, and a plan made for a swinging joint can break it
+    loose. While |q̇_j| < ``speed`` (rad/s) a free joint j is modelled held: q̈_j = 0, as a
+    locked joint, with its coupling torque within a band, −f ≤ A_j q̈ + h_j ≤ f
+    (f = ``friction``, N m), so that the plan asks nothing of it that a small friction could
+    not hold. Its commanded torque stays 0. ``speed`` 0: off.
+    """
+
+    def __init__(self, speed: float = 0.0, friction: float = 0.0) -> None:
+        for name, v in (("held speed", speed), ("held friction", friction)):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 <= v < math.inf:
+                raise ShapeError(f"the {name} must be finite and ≥ 0, got {v!r}")
+        self.speed = float(speed)
+        self.friction = float(friction)
+        self._models: dict[tuple[JointSelection, tuple[int, ...]], JointSelection] = {}
+
+    def model(self, act: JointSelection, st: RobotState) -> tuple[JointSelection, tuple[int, ...]]:
+        """The actuation the levels are built for at this state, and the held joints: ``act``
+        with its still free joints locked (``act`` itself and () when none is held)."""
+        if self.speed <= 0.0 or not act.free:
+            return act, ()
+        held = tuple(j for j in act.free if abs(st.qd[j]) < self.speed)
+        if not held:
+            return act, ()
+        key = (act, held)
+        model = self._models.get(key)
+        if model is None:
+            locked = tuple(sorted(act.locked + held))
+            model = self._models[key] = act.with_modes(locked, act.scale)
+        return model, held
+
+    def band_rows(
+        self, st: RobotState, held: tuple[int, ...], out: tuple[Array, Array, Array]
+    ) -> None:
+        """The held joints' band rows, written into ``out`` = (C, l, u): C = A_held,
+        l = −f − h_held, u = f − h_held."""
+        C, lo, hi = out
+        ix = list(held)
+        C[:] = st.A[ix]
+        np.subtract(-self.friction, st.h[ix], out=lo)
+        np.subtract(self.friction, st.h[ix], out=hi)

@@ -54,7 +54,14 @@ from ...qp import QpBackend, QpProblem, QpSolution, QpStatus, make_backend
 from ...trajectories import TaskReference
 from ..base import Controller, TaskGains
 from .limits import Limit, first_level_box, lower_level_box
-from .problems import TorqueDemand, flat_level_problem, level_qp, relaxation_qp, torque_rows
+from .problems import (
+    HeldJoints,
+    TorqueDemand,
+    flat_level_problem,
+    level_qp,
+    relaxation_qp,
+    torque_rows,
+)
 from .tasks import GfsTask, Task, TaskTerms, TickContext
 
 Array = NDArray[np.float64]
@@ -99,6 +106,30 @@ def joint_command(
     if actuation.scale:
         tau[U] /= actuation.torque_scale[U]
     return qdd, tau
+
+
+def _outer_limit(backend: QpBackend, iterations: int) -> int:
+    """Outer iterations that keep a proxsuite solve within ``iterations`` inner ones."""
+    inner = int(getattr(backend, "max_iter_in", 1))
+    return max(1, iterations // max(1, inner))
+
+
+def relaxed_box(
+    ctx: TickContext, lb: Array, ub: Array, tau_lim: Array, backend: QpBackend, iterations: int
+) -> tuple[Array, Array, float, int]:
+    """The smallest widening of the box [lb, ub] compatible with the failed-joint and torque
+    constraints (:func:`~.problems.relaxation_qp`, solved within ``iterations`` inner
+    iterations): the widened box, the slack ‖q̈ − p‖∞ (rad/s², inf if the QP fails) and the
+    iterations used."""
+    k = ctx.state.k
+    lo, hi = np.minimum(lb, ub), np.maximum(lb, ub)
+    prob = relaxation_qp(ctx.state, ctx.actuation, lb, ub, tau_lim)
+    sol = backend.solve(prob, _outer_limit(backend, iterations))
+    if not sol.found:
+        return lo, hi, math.inf, sol.iterations
+    qdd = sol.z[:k]
+    slack = float(np.abs(qdd - sol.z[k:]).max())
+    return np.minimum(lo, qdd) - 1e-6, np.maximum(hi, qdd) + 1e-6, slack, sol.iterations
 
 
 class HqpStatus(enum.Enum):
@@ -158,6 +189,8 @@ class HierarchicalQP(Controller):
         retry_damping: μ of the damped least squares the first level is retried with once when
             its solver reaches its iteration limit (a near-singular Hessian), before falling
             back.
+        held: still free joints modelled as held by their gearbox (:class:`~.problems.HeldJoints`);
+            a tick whose levels fail with that model is solved again with the free one.
     """
 
     name = "hqp"
@@ -174,6 +207,7 @@ class HierarchicalQP(Controller):
         iteration_budget: int = 800,
         fallback_iterations: int = 150,
         retry_damping: float = 1e-5,
+        held: HeldJoints | None = None,
         name: str | None = None,
     ) -> None:
         super().__init__(robot, gains)
@@ -216,14 +250,11 @@ class HierarchicalQP(Controller):
         self._scratch = RobotState(robot)  # the state of warm_up's throwaway tick
         self.last_result: HqpResult | None = None
         self._rows: tuple[Array, Array, Array] | None = None  # this tick's torque rows
+        self.held = held or HeldJoints()
+        """Still free joints modelled as held (:class:`~.problems.HeldJoints`; off by default)."""
         self.demand = TorqueDemand(k)
         """The torque demand of :meth:`set_torque_demand` (none by default)."""
         self._new_backends()
-
-    def _outer_limit(self, backend: QpBackend, iterations: int) -> int:
-        """Outer iterations that keep a proxsuite solve within ``iterations`` inner ones."""
-        inner = int(getattr(backend, "max_iter_in", 1))
-        return max(1, iterations // max(1, inner))
 
     def _new_backends(self) -> None:
         self._backends: list[QpBackend] = [
@@ -282,11 +313,6 @@ class HierarchicalQP(Controller):
         """Intersection of every limit's box for the first level (±inf without limits)."""
         return first_level_box(self.limits, ctx, self._lb, self._ub)
 
-    def _lower_box(
-        self, ctx: TickContext, lb: Array, ub: Array, qdd_top: Array
-    ) -> tuple[Array, Array]:
-        return lower_level_box(self.limits, ctx, lb, ub, qdd_top, (self._lb_low, self._ub_low))
-
     def level_terms(self, ctx: TickContext, level: int) -> list[TaskTerms]:
         """The terms of every task of one level at this tick."""
         return [task.terms(ctx) for task in self.levels[level]]
@@ -308,19 +334,12 @@ class HierarchicalQP(Controller):
         self, ctx: TickContext, lb: Array, ub: Array
     ) -> tuple[Array, Array, float]:
         """Smallest widening of the box compatible with the failed-joint and torque constraints
-        (:func:`~.problems.relaxation_qp`); returns the widened box and the slack ‖q̈ − p‖∞
-        (rad/s², inf if the QP fails)."""
-        k = self.k
-        lo, hi = np.minimum(lb, ub), np.maximum(lb, ub)
-        prob = relaxation_qp(ctx.state, ctx.actuation, lb, ub, self._tau_lim)
-        backend = self._backends[-1]
-        sol = backend.solve(prob, self._outer_limit(backend, self._remaining))
-        self._remaining -= sol.iterations
-        if not sol.found:
-            return lo, hi, math.inf
-        qdd = sol.z[:k]
-        slack = float(np.abs(qdd - sol.z[k:]).max())
-        return np.minimum(lo, qdd) - 1e-6, np.maximum(hi, qdd) + 1e-6, slack
+        (:func:`relaxed_box`), from this tick's remaining iteration budget."""
+        lo, hi, slack, used = relaxed_box(
+            ctx, lb, ub, self._tau_lim, self._backends[-1], self._remaining
+        )
+        self._remaining -= used
+        return lo, hi, slack
 
     # ------------------------------------------------------------------ solving
     def _solve_level(
@@ -334,7 +353,7 @@ class HierarchicalQP(Controller):
         demand_row: int = -1,
     ) -> tuple[QpProblem, QpSolution]:
         n_eq = len(ctx.actuation.failed) + sum(C.shape[0] for C, _ in kept)
-        n_u = len(ctx.actuation.actuated)
+        n_u = len(ctx.actuation.actuated) if self._rows is None else self._rows[0].shape[0]
         key = (i, n_eq, n_u)
         entry = self._problems.get(key)
         if entry is None:
@@ -349,7 +368,7 @@ class HierarchicalQP(Controller):
         if self._remaining <= 0:
             return prob, QpSolution(False, "budget spent", np.zeros(self.k), code=QpStatus.MAX_ITER)
         backend = self._backends[i]
-        sol = backend.solve(prob, self._outer_limit(backend, self._remaining))
+        sol = backend.solve(prob, _outer_limit(backend, self._remaining))
         self._remaining -= sol.iterations
         return prob, sol
 
@@ -361,7 +380,7 @@ class HierarchicalQP(Controller):
         prob = self.level_problem(ctx, [term], [], -free, free)
         if _finite(prob):
             backend = self._backends[-2]
-            sol = backend.solve(prob, self._outer_limit(backend, self.fallback_iterations))
+            sol = backend.solve(prob, _outer_limit(backend, self.fallback_iterations))
         else:
             sol = QpSolution(False, "not finite", np.zeros(k), code=QpStatus.NOT_FINITE)
         res = LevelResult("fallback", sol.found, sol.code, math.nan, sol.iterations, sol.solve_us)
@@ -370,6 +389,16 @@ class HierarchicalQP(Controller):
     def solve(self, st: RobotState, xdd_star: Array, actuation: JointSelection) -> HqpResult:
         """Solve every level at the current state; never raises (see the module docstring)."""
         t0 = time.perf_counter_ns()
+        model, held = self.held.model(actuation, st)
+        res = self._solve(st, xdd_star, model, held, t0)
+        if held and not res.found:  # the held model failed: the free one
+            res = self._solve(st, xdd_star, actuation, (), t0)
+        return res
+
+    def _solve(
+        self, st: RobotState, xdd_star: Array, actuation: JointSelection, held: tuple[int, ...],
+        t0: int,
+    ) -> HqpResult:  # fmt: skip
         self._remaining = self.iteration_budget
         ctx = TickContext(st, xdd_star, actuation, 0.0)
         if actuation.scale:
@@ -377,11 +406,14 @@ class HierarchicalQP(Controller):
         else:
             self._tau_lim[:] = self._tau_lim_base
         k = self.k
-        n_u = len(actuation.actuated)
-        rows = self._torque_rows.get(n_u)
+        n_u, n_in = len(actuation.actuated), len(actuation.actuated) + len(held)
+        rows = self._torque_rows.get(n_in)
         if rows is None:
-            rows = self._torque_rows[n_u] = (np.zeros((n_u, k)), np.zeros(n_u), np.zeros(n_u))
-        self._rows = torque_rows(st, actuation, self._tau_lim, rows)
+            rows = self._torque_rows[n_in] = (np.zeros((n_in, k)), np.zeros(n_in), np.zeros(n_in))
+        torque_rows(st, actuation, self._tau_lim, (rows[0][:n_u], rows[1][:n_u], rows[2][:n_u]))
+        if held:
+            self.held.band_rows(st, held, (rows[0][n_u:], rows[1][n_u:], rows[2][n_u:]))
+        self._rows = rows
         lb, ub = self.limit_box(ctx)
         slack = 0.0
         if (lb > ub).any():
@@ -435,7 +467,7 @@ class HierarchicalQP(Controller):
             kept = [(Cj, Cj @ z) for Cj, _ in kept]
             kept.append((C.copy(), achieved))
             if i == 0 and slack == 0.0 and len(self.levels) > 1:
-                lb, ub = self._lower_box(ctx, lb, ub, z)
+                lb, ub = lower_level_box(self.limits, ctx, lb, ub, z, (self._lb_low, self._ub_low))
         if z is None:
             z, fb = self._fallback(ctx)
             results.append(fb)
