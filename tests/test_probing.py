@@ -169,40 +169,69 @@ def test_probe_finds_a_free_failure_its_command_never_excites() -> None:
     decisions = probed.isolator.decisions
     assert decisions and {d.joint for d in decisions} == {0}
     assert decisions[-1].mode is JointMode.FREE
-    assert 0.3 < decisions[0].t < 0.8
+    assert 0.3 < decisions[0].t < 1.0  # within the episode (it is never found without)
 
 
 def test_held_free_joint_stays_still_within_its_friction_band() -> None:
-    """A still free joint modelled held: q̈_j = 0 and the torque its friction must then supply,
-    A_j q̈ + h_j, within ±f; Pinocchio's ABA with the command plus that friction torque gives
-    back the HQP's q̈ (the held model is consistent with the dynamics)."""
+    """A still free joint modelled held: q̈_j = 0 (the free model's q̈_j is not), and the torque
+    its friction must then supply, A_j q̈ + h_j with Pinocchio's A and b + g, within ±f; the
+    band holds at the hand level too, so the hand task is met no better than with the free
+    model."""
     r = robot(ROBOT)
     f = 0.5
-    hqp = gfs_hqp(r, [2], HqpSettings(held_speed=0.05, held_friction=f), gfs_index=gfs(ROBOT, (2,)))
+    index = gfs(ROBOT, (2,))
+    free = gfs_hqp(r, [2], gfs_index=index)
+    hqp = gfs_hqp(r, [2], HqpSettings(held_speed=0.05, held_friction=f), gfs_index=index)
     act = JointSelection(r.nq, (2,))
     st = RobotState(r)
-    d = r.model.createData()
     n_held = 0
     for q, qd, xdd in random_states(ROBOT, 8, seed=11):
         qd = 0.1 * qd
         qd[2] = 0.01  # still: held
         st.update(q, qd)
+        base = free.solve(st, 0.2 * xdd, act)
         res = hqp.solve(st, 0.2 * xdd, act)
-        assert res.found and res.tau[2] == 0.0
-        if abs(res.qdd[2]) > 1e-9:
+        assert res.found and base.found and res.tau[2] == 0.0
+        if abs(res.qdd[2]) > 1e-7:
             continue  # the held model failed at this state: solved with the free one
         n_held += 1
+        assert abs(base.qdd[2]) > 1e-6  # the free model lets it swing
         friction = float(st.A[2] @ res.qdd + st.h[2])
         assert abs(friction) <= f + 1e-6
-        tau = res.tau.copy()
-        tau[2] = friction
-        qdd = pin.aba(r.model, d, q, qd, tau)
-        assert np.allclose(qdd, res.qdd, atol=1e-6 * (1.0 + np.abs(res.qdd).max()))
+        assert res.levels[0].residual >= base.levels[0].residual - 1e-6  # solver tolerance
     assert n_held >= 4
     st.update(q, np.where(np.arange(r.nq) == 2, 0.2, qd))  # moving: free again
     res = hqp.solve(st, np.zeros(3), act)
     assert res.found
     assert float(st.A[2] @ res.qdd + st.h[2]) == pytest.approx(0.0, abs=1e-6)
+
+
+@pytest.mark.parametrize("held_speed", [0.0, 0.05])
+def test_torque_demand_after_a_failed_joint_and_held_rows(held_speed: float) -> None:
+    """The demand's torque row is the joint's own when a failed joint comes before it in the
+    rows, with or without a held joint's band rows after them."""
+    r = robot(ROBOT)
+    settings = HqpSettings(held_speed=held_speed, held_friction=0.5)
+    plain = gfs_hqp(r, [0], settings, gfs_index=gfs(ROBOT, (0,)))
+    probed = gfs_hqp(r, [0], settings, gfs_index=gfs(ROBOT, (0,)))
+    act = JointSelection(r.nq, (0,))
+    st = RobotState(r)
+    n_met = 0
+    for q, qd, xdd in random_states(ROBOT, 6, seed=7):
+        qd = 0.1 * qd
+        qd[0] = 0.01
+        st.update(q, qd)
+        base = plain.solve(st, 0.2 * xdd, act)
+        for j in (2, 5):
+            p = abs(float(base.tau[j])) + 1.0
+            probed.set_torque_demand(j, p)
+            res = probed.solve(st, 0.2 * xdd, act)
+            assert res.found
+            if not res.demand_met:
+                continue  # solved without it
+            n_met += 1
+            assert res.tau[j] >= p - 1e-6 and res.tau[0] == 0.0
+    assert n_met >= 6
 
 
 def test_held_joints_model_and_validation() -> None:

@@ -25,7 +25,9 @@ tens of rad/s² for a torque at the threshold, and is not probed. The controller
 demand in the hand task's null space
 (:meth:`~ftc_opt.control.hqp.HierarchicalQP.set_torque_demand`), so a healthy arm keeps its
 hand; a failed actuator does not deliver it, and the isolator detects and isolates the failure
-from it as from any other command. The probe stops as soon as a joint is detected.
+from it as from any other command. The probe stops as soon as a joint is detected. When no
+joint qualifies, the joints are looked at again a period later (the authority costs a
+pseudo-inverse).
 """
 
 from __future__ import annotations
@@ -53,6 +55,11 @@ class ActiveProbe:
                 "active probing needs threshold_relative < 1 (else no command reaches the "
                 f"threshold), got {settings.threshold_relative!r}"
             )
+        if not settings.active_probe_acceleration > 0.0:
+            raise DetectionConfigError(
+                "active_probe_acceleration must be > 0 rad/s² (no joint is probed otherwise), "
+                f"got {settings.active_probe_acceleration!r}"
+            )
         ticks = round(settings.active_probe_period / dt)
         if ticks < 2:
             raise DetectionConfigError(
@@ -69,12 +76,14 @@ class ActiveProbe:
         self.k = robot.nq
         self._joint = -1  # the joint probed last
         self._left = 0  # ticks left of its probe
+        self._idle = 0  # ticks left before the joints are looked at again, when none qualified
         self._sign = 1.0
 
     def reset(self) -> None:
         """Forget the probes of an earlier episode (the next probes joint 0 first)."""
         self._joint = -1
         self._left = 0
+        self._idle = 0
 
     def authority(self, st: RobotState) -> Array:
         """‖N A e_j‖ per joint j (kg m²): the change of Γ_j per rad/s² of least-norm null-space
@@ -92,13 +101,17 @@ class ActiveProbe:
             self._left = 0
             return None
         if self._left == 0:
+            if self._idle > 0:
+                self._idle -= 1
+                return None
             cheap = self.amplitude <= self.max_acceleration * self.authority(st)
             for step in range(1, self.k + 1):
                 j = (self._joint + step) % self.k
                 if cheap[j] and abs(tau_prev[j]) < self.amplitude[j]:
                     break
-            else:
-                return None  # every joint is excited already, or too dear to probe
+            else:  # every joint is excited already, or too dear: look again a period later
+                self._idle = self.ticks - 1
+                return None
             self._joint, self._left = j, self.ticks
             self._sign = 1.0 if tau_prev[j] >= 0.0 else -1.0
         sign = self._sign if 2 * self._left > self.ticks else -self._sign

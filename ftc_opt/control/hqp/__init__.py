@@ -115,12 +115,17 @@ class HqpSettings:
     speed_barrier_rate: float = 10.0  # its γ, 1/s, with γ limit_dt < 1 (hqp_gfs only: the
     # inner HQP of mpc_gfs has its own limits)
     held_speed: float = 0.0  # a free joint slower than this is modelled held (HeldJoints), rad/s
-    held_friction: float = 0.0  # the friction band of a held joint's coupling torque, N m
+    held_friction: float = 0.0  # the friction band of a held joint's coupling torque, N m (both
+    # hqp_gfs only: the inner HQP of mpc_gfs models free joints as free)
 
     def __post_init__(self) -> None:
         b = self.iteration_budget
         if isinstance(b, bool) or not isinstance(b, int) or b < 1:
             raise ShapeError(f"HqpSettings.iteration_budget must be an int ≥ 1, got {b!r}")
+        for name in ("held_speed", "held_friction"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v < float("inf"):
+                raise ShapeError(f"HqpSettings.{name} must be finite and ≥ 0 (0: off), got {v!r}")
         for name in ("self_motion_speed", "anticipated_speed", "speed_barrier"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:

@@ -190,8 +190,9 @@ class TorqueDemand:
         self.torque = 0.0
 
     def set(self, joint: int | None, torque: float = 0.0) -> None:
-        """Demand ``torque`` (N m, finite) of ``joint`` (an index); None: no demand."""
-        if joint is None:
+        """Demand ``torque`` (N m, finite) of ``joint`` (an index); None or a zero torque: no
+        demand."""
+        if joint is None or (isinstance(torque, (int, float)) and torque == 0.0):
             self.joint = None
             return
         if isinstance(joint, bool) or not isinstance(joint, (int, np.integer)):
@@ -229,7 +230,10 @@ class HeldJoints:
     loose. While |q̇_j| < ``speed`` (rad/s) a free joint j is modelled held: q̈_j = 0, as a
     locked joint, with its coupling torque within a band, −f ≤ A_j q̈ + h_j ≤ f
     (f = ``friction``, N m), so that the plan asks nothing of it that a small friction could
-    not hold. Its commanded torque stays 0. ``speed`` 0: off.
+    not hold. Its commanded torque stays 0. ``speed`` 0: off. The band holds at every level,
+    the hand's too: where the hand task needs more coupling torque than f, the hand gives way
+    rather than the joint. The tasks and limits of the levels see a held joint as locked
+    (``TickContext.actuation``).
     """
 
     def __init__(self, speed: float = 0.0, friction: float = 0.0) -> None:
@@ -251,6 +255,8 @@ class HeldJoints:
         key = (act, held)
         model = self._models.get(key)
         if model is None:
+            if len(self._models) >= 64:  # degraded scales make many selections: stay bounded
+                self._models.clear()
             locked = tuple(sorted(act.locked + held))
             model = self._models[key] = act.with_modes(locked, act.scale)
         return model, held

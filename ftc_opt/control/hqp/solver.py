@@ -368,7 +368,8 @@ class HierarchicalQP(Controller):
         if self._remaining <= 0:
             return prob, QpSolution(False, "budget spent", np.zeros(self.k), code=QpStatus.MAX_ITER)
         backend = self._backends[i]
-        sol = backend.solve(prob, _outer_limit(backend, self._remaining))
+        budget = self._remaining // 2 if demand_row >= 0 else self._remaining  # leave a retry
+        sol = backend.solve(prob, _outer_limit(backend, max(1, budget)))
         self._remaining -= sol.iterations
         return prob, sol
 
@@ -389,9 +390,10 @@ class HierarchicalQP(Controller):
     def solve(self, st: RobotState, xdd_star: Array, actuation: JointSelection) -> HqpResult:
         """Solve every level at the current state; never raises (see the module docstring)."""
         t0 = time.perf_counter_ns()
+        self._remaining = self.iteration_budget  # shared by every solve of the tick
         model, held = self.held.model(actuation, st)
         res = self._solve(st, xdd_star, model, held, t0)
-        if held and not res.found:  # the held model failed: the free one
+        if held and not res.found:  # the held model failed: the free one (no fallback before)
             res = self._solve(st, xdd_star, actuation, (), t0)
         return res
 
@@ -399,7 +401,6 @@ class HierarchicalQP(Controller):
         self, st: RobotState, xdd_star: Array, actuation: JointSelection, held: tuple[int, ...],
         t0: int,
     ) -> HqpResult:  # fmt: skip
-        self._remaining = self.iteration_budget
         ctx = TickContext(st, xdd_star, actuation, 0.0)
         if actuation.scale:
             np.multiply(self._tau_lim_base, actuation.torque_scale, out=self._tau_lim)
@@ -424,13 +425,14 @@ class HierarchicalQP(Controller):
         status = HqpStatus.SOLVED
         fallback_level: str | None = None
         demand_row = self.demand.row(actuation)
-        demand_met: bool | None = None if demand_row < 0 else True
+        demand_met: bool | None = None  # True once a level below the first has met it
         for i in range(len(self.levels)):
             terms = self.level_terms(ctx, i)
             row = demand_row if i > 0 else -1
             _, sol = self._solve_level(i, ctx, terms, kept, lb, ub, row)
+            if row >= 0:
+                demand_met = sol.found and demand_met is not False
             if not sol.found and row >= 0:
-                demand_met = False
                 if self._remaining > 0:  # the level again without the demand
                     _, sol = self._solve_level(i, ctx, terms, kept, lb, ub)
             if not sol.found and i == 0 and slack == 0.0 and sol.code is not QpStatus.NOT_FINITE:
@@ -468,11 +470,11 @@ class HierarchicalQP(Controller):
             kept.append((C.copy(), achieved))
             if i == 0 and slack == 0.0 and len(self.levels) > 1:
                 lb, ub = lower_level_box(self.limits, ctx, lb, ub, z, (self._lb_low, self._ub_low))
-        if z is None:
+        if z is None and not held:
             z, fb = self._fallback(ctx)
             results.append(fb)
-            if z is None:
-                status = HqpStatus.SAFE_TORQUE
+        if z is None:
+            status = HqpStatus.SAFE_TORQUE
         qdd, tau = joint_command(st, z, actuation, self._tau_lim)
         if status is HqpStatus.SOLVED and slack > 0.0:
             status = HqpStatus.SOLVED_WITH_LIMIT_SLACK
