@@ -1,0 +1,74 @@
+"""Rerun committed campaign episodes on this host and compare their log digests and outcomes.
+
+A campaign's episode records hold a SHA-256 of the logged trajectory (``log_sha256``), a function
+of the scenario and the code on one host. This reruns the first ``--n`` episodes of ``--method``
+per robot of a committed campaign folder (oracle detection: the campaign's own) and writes, per
+episode, the committed and the new digest and survival, with both hosts' descriptions, so that a
+new machine can be checked against committed results before its runs are mixed with them.
+
+    python experiments/host_digests.py --campaign standard --method hqp_gfs --n 4 \
+        --out results/campaigns/standard/host_digests_hqp_gfs.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from ftc_opt import atomic
+from ftc_opt.app.campaign.episode import campaign_robot, run_campaign_episode
+from ftc_opt.app.provenance import provenance
+from ftc_opt.campaign.distribution import load_distribution
+from ftc_opt.campaign.sampling import sample_scenario
+from ftc_opt.machine import machine_description
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--campaign", default="standard", help="a folder of results/campaigns")
+    ap.add_argument("--method", default="hqp_gfs")
+    ap.add_argument("--n", type=int, default=4, help="episodes per robot")
+    ap.add_argument("--out", type=Path, required=True)
+    args = ap.parse_args(argv)
+    folder = Path("results/campaigns") / args.campaign
+    meta = json.loads((folder / "campaign.json").read_text())
+    if meta.get("detection", "oracle") != "oracle":
+        raise SystemExit(f"{args.campaign}: only oracle campaigns are rerun here")
+    dist = load_distribution(meta["distribution"]["name"])
+    run = json.loads((folder / f"run_{args.method}.json").read_text())
+    lines = [json.loads(x) for x in (folder / "episodes.jsonl").read_text().splitlines()]
+    rows: list[dict[str, Any]] = []
+    for robot in dist.robots:
+        mine = [x for x in lines if x["robot"] == robot and x["method"] == args.method]
+        for old in sorted(mine, key=lambda x: int(x["index"]))[: args.n]:
+            sc = sample_scenario(dist, campaign_robot(robot), int(old["index"]))
+            new = run_campaign_episode(sc, args.method)["outcome"]
+            rows.append(
+                {
+                    "robot": robot,
+                    "index": int(old["index"]),
+                    "committed": {"log_sha256": old["log_sha256"], "survived": old["survived"]},
+                    "here": {"log_sha256": new["log_sha256"], "survived": new["survived"]},
+                }
+            )
+            print(rows[-1], flush=True)
+    out = {
+        "campaign": args.campaign,
+        "method": args.method,
+        "committed_host": run.get("machine"),
+        "committed_commit": run.get("commit"),
+        "host": machine_description(),
+        "same_digest": sum(r["committed"]["log_sha256"] == r["here"]["log_sha256"] for r in rows),
+        "same_survival": sum(r["committed"]["survived"] == r["here"]["survived"] for r in rows),
+        "episodes": rows,
+        **provenance(),
+    }
+    atomic.write_json(args.out, out)
+    print(f"wrote {args.out}: {out['same_digest']}/{len(rows)} digests equal")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
