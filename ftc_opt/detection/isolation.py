@@ -450,7 +450,7 @@ class FaultIsolator:
     # ------------------------------------------------------------------ per tick
     def probe(self, t: float) -> Array:
         """Probe torque (N m, k-vector) to add to the command (:func:`probe_torque`)."""
-        period = 0.0 if self._healthy.all() else self.settings.probe_period  # no loop then
+        period = 0.0 if self.all_healthy else self.settings.probe_period  # no loop then
         return probe_torque(self.modes, self._probe_amp, period, t, self._probe_out)
 
     def update(

@@ -353,7 +353,8 @@ class HierarchicalQP(Controller):
         demand_row: int = -1,
     ) -> tuple[QpProblem, QpSolution]:
         n_eq = len(ctx.actuation.failed) + sum(C.shape[0] for C, _ in kept)
-        n_u = len(ctx.actuation.actuated) if self._rows is None else self._rows[0].shape[0]
+        assert self._rows is not None  # set by _solve before its levels
+        n_u = self._rows[0].shape[0]  # torque rows, and held joints' band rows
         key = (i, n_eq, n_u)
         entry = self._problems.get(key)
         if entry is None:
@@ -432,9 +433,8 @@ class HierarchicalQP(Controller):
             _, sol = self._solve_level(i, ctx, terms, kept, lb, ub, row)
             if row >= 0:
                 demand_met = sol.found and demand_met is not False
-            if not sol.found and row >= 0:
-                if self._remaining > 0:  # the level again without the demand
-                    _, sol = self._solve_level(i, ctx, terms, kept, lb, ub)
+            if not sol.found and row >= 0 and self._remaining > 0:  # again without the demand
+                _, sol = self._solve_level(i, ctx, terms, kept, lb, ub)
             if not sol.found and i == 0 and slack == 0.0 and sol.code is not QpStatus.NOT_FINITE:
                 lb, ub, slack = self.limit_relaxation(ctx, lb, ub)
                 _, sol = self._solve_level(i, ctx, terms, kept, lb, ub)
