@@ -12,8 +12,20 @@ are rebuilt from its lines: :func:`~ftc_opt.app.campaign.detection.record_from_l
 The rule: a variant is adopted when, against the baseline (the first folder), it has no more
 false alarms and no more detections of a healthy joint during another's failure, no (robot,
 mode) with fewer failures isolated (right joint, right mode, at the end of the failure's window),
-and no (method, robot) with fewer episodes survived. The same rule chose ``unheld_ticks``
-(``experiments/tune_isolation_torque.py``).
+and survival that is not worse. The same rule, with survival judged by count, chose
+``unheld_ticks`` (``experiments/tune_isolation_torque.py``).
+
+Survival has two forms (``--survival``):
+
+* ``count`` (the rule until 2026-12-17): no (method, robot) with fewer episodes survived;
+* ``paired`` (the default since, decided before the judgement it was first used for): the
+  episodes of both runs are paired by (method, robot, scenario), and of the pairs whose outcome
+  differs, L are survived by the baseline only and W by the variant only. Survival is worse when
+  the one-sided sign test rejects "a flip is as likely either way" at α = 0.05, in one
+  (method, robot) or over all of them pooled: P(X ≥ L) < α for X ~ Binomial(L + W, 1/2). With
+  torque sensors most flips are chaos (the first detection at the same tick in both runs:
+  results/tuning/isolation_wide/active_probe_torque_flips.json), and a count per cell is
+  decided by one or two of them; the test loses a cell at 5 of 5 flips, 7 of 8, 9 of 11.
 
     python experiments/compare_isolation_rules.py --out FILE BASELINE=DIR VARIANT=DIR ...
 
@@ -24,6 +36,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from collections import Counter
 from pathlib import Path
 from typing import Any
@@ -65,17 +78,66 @@ def figures(folder: Path) -> dict[str, Any]:
     }
 
 
-def verdict(variant: dict[str, Any], base: dict[str, Any]) -> list[str]:
-    """What the variant loses against the baseline (the rule of the module docstring); empty:
-    adopted."""
+ALPHA = 0.05
+"""Level of the one-sided sign test of the ``paired`` survival rule."""
+
+
+def sign_test(losses: int, wins: int) -> float:
+    """P(X ≥ losses) for X ~ Binomial(losses + wins, 1/2): the one-sided p-value of "a flip is
+    as likely either way" when ``losses`` of the flips went against the variant (1 without
+    flips)."""
+    n = losses + wins
+    return sum(math.comb(n, i) for i in range(losses, n + 1)) / 2**n
+
+
+def outcomes(folder: Path) -> dict[tuple[str, str, str], bool]:
+    """Survival of every episode of a campaign folder by (method, robot, scenario id)."""
+    out = {}
+    for x in (folder / "episodes.jsonl").read_text().splitlines():
+        line = json.loads(x)
+        out[(line["method"], line["robot"], line["scenario_id"])] = bool(line["survived"])
+    return out
+
+
+def flips(
+    variant: dict[tuple[str, str, str], bool], base: dict[tuple[str, str, str], bool]
+) -> dict[str, dict[str, Any]]:
+    """Per (method, robot) and pooled (``all``): the flips against the baseline (L survived by
+    the baseline only, W by the variant only) and the sign test's p-value of L."""
+    if variant.keys() != base.keys():
+        raise SystemExit("the two campaigns hold different episodes: they cannot be paired")
+    counts: dict[str, list[int]] = {"all": [0, 0]}
+    for key in sorted(base):
+        cell = counts.setdefault(f"{key[0]}/{key[1]}", [0, 0])
+        if base[key] != variant[key]:
+            side = 0 if base[key] else 1
+            cell[side] += 1
+            counts["all"][side] += 1
+    return {
+        k: {"baseline_only": lo, "variant_only": w, "p": sign_test(lo, w)}
+        for k, (lo, w) in counts.items()
+    }
+
+
+def verdict(
+    variant: dict[str, Any], base: dict[str, Any], paired: dict[str, dict[str, Any]] | None
+) -> list[str]:
+    """What the variant loses against the baseline (the rule of the module docstring; survival
+    by count without ``paired``, by the sign test on its flips with it); empty: adopted."""
     losses = []
     for key in ("false_alarms", "wrong_joint"):
         if variant[key] > base[key]:
             losses.append(f"{key} {base[key]} -> {variant[key]}")
-    for group in ("isolated", "survived"):
+    for group in ("isolated", "survived") if paired is None else ("isolated",):
         for k, v in base[group].items():
             if variant[group].get(k, 0) < v:
                 losses.append(f"{group} {k} {v} -> {variant[group].get(k, 0)}")
+    for k, f in (paired or {}).items():
+        if f["p"] < ALPHA:
+            losses.append(
+                f"survived {k}: {f['baseline_only']} flips lost, {f['variant_only']} won, "
+                f"sign test p = {f['p']:.3g} < {ALPHA}"
+            )
     return losses
 
 
@@ -83,23 +145,39 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("folders", nargs="+", help="NAME=DIR, the baseline first")
+    ap.add_argument(
+        "--survival",
+        choices=("paired", "count"),
+        default="paired",
+        help="survival by the sign test on paired flips (default) or by count per cell",
+    )
     args = ap.parse_args()
     named = [f.split("=", 1) for f in args.folders]
     if any(len(x) != 2 for x in named):
         ap.error(f"folders are NAME=DIR, got {args.folders}")
     results = {name: figures(Path(d)) for name, d in named}
-    base_name = named[0][0]
-    for name, res in results.items():
-        if name != base_name:
-            losses = verdict(res, results[base_name])
-            res["losses"] = losses
-            res["adopted"] = not losses
+    base_name, base_dir = named[0]
+    base_outcomes = outcomes(Path(base_dir))
+    for name, d in named[1:]:
+        res = results[name]
+        paired = None
+        if args.survival == "paired":
+            paired = res["survival_flips"] = flips(outcomes(Path(d)), base_outcomes)
+        losses = verdict(res, results[base_name], paired)
+        res["losses"] = losses
+        res["adopted"] = not losses
+    survival = (
+        f"survival not worse by the one-sided sign test on paired flips (alpha {ALPHA}) per "
+        "(method, robot) and pooled"
+        if args.survival == "paired"
+        else "no (method, robot) with fewer survived"
+    )
     atomic.write_json(
         args.out,
         {
             "rule": (
                 "against the baseline: no more false alarms or wrong-joint detections, no "
-                "(robot, mode) with fewer isolated, no (method, robot) with fewer survived"
+                f"(robot, mode) with fewer isolated, {survival}"
             ),
             "baseline": base_name,
             "variants": results,
