@@ -259,7 +259,6 @@ TORQUE_SENSOR_ISOLATION = IsolationSettings(
     unheld_ticks=3,
     recovery_probation=0,
     absorb_false_detections=False,
-    active_probe=1.2,
 )
 """Thresholds for the torque-sensor mismatch m = τ̃ − τ (N m): no model error reaches it, so the
 floor is the sensor noise (σ_τ = 0.05 N m through the residual filter, about 0.022 N m, times 7),
