@@ -973,8 +973,9 @@ def test_every_solve_is_bounded_in_iterations(shipped: str) -> None:
     for _ in range(30):
         st.update(r.random_configuration(rng), rng.normal(0, 3.0, K))
         res = hqp.solve(st, rng.normal(0, 50.0, 3), JointSelection(K, (int(rng.integers(K)),)))
-        used = sum(lv.iterations for lv in res.levels if lv.name != "fallback")
-        assert used <= limit
+        fallback = sum(lv.iterations for lv in res.levels if lv.name == "fallback")
+        assert res.iterations - fallback <= limit  # every solve of the tick, kept or not
+        assert fallback <= hqp.fallback_iterations + backend.max_iter_in  # type: ignore[attr-defined]
         assert np.all(np.isfinite(res.tau))
 
 

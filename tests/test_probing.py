@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
-from conftest import gfs, random_states, robot
+from conftest import dynamics, gfs, random_states, robot
 
 from ftc_opt.app.methods import make_controller
 from ftc_opt.control.hqp import HeldJoints, HqpSettings, gfs_hqp
@@ -17,6 +17,7 @@ from ftc_opt.detection.sensing import EncoderSensor, SensorModel
 from ftc_opt.errors import DetectionConfigError, ShapeError
 from ftc_opt.model.selection import JointSelection
 from ftc_opt.model.state import RobotState
+from ftc_opt.mpc import MpcController
 from ftc_opt.simulation import FailureEvent, FailureSchedule, hand_position, run_episode
 from ftc_opt.trajectories import Regulation
 
@@ -142,6 +143,18 @@ def test_probe_settings_are_validated() -> None:
     assert osf.probing is None  # no torque demands: not probed
 
 
+@pytest.mark.parametrize(("mode", "probed"), [("hqp", True), ("alone", False)])
+def test_mpc_is_probed_only_where_its_hqp_makes_the_command(mode: str, probed: bool) -> None:
+    r = robot("humanoid_arm")
+    mpc = MpcController(
+        r, [r.joint_names[3]], mode=mode, N=4, solver="gn-hpipm", compile_mode="vm",
+        dynamics=dynamics("humanoid_arm"),
+    )  # fmt: skip
+    assert mpc.takes_torque_demand is probed
+    ctl = ObservedController(mpc, IsolationSettings(active_probe=1.0))
+    assert (ctl.probing is not None) is probed
+
+
 def _silent_failure(active_probe: float) -> ObservedController:
     """The Panda's base joint (a vertical axis: no gravity torque) fails free while the hand
     holds still, so that its command stays far below the detection threshold."""
@@ -252,3 +265,35 @@ def test_held_joints_model_and_validation() -> None:
     for bad in ((-1.0, 0.5), (0.05, float("inf")), (True, 0.5)):
         with pytest.raises(ShapeError, match="held"):
             HeldJoints(*bad)  # type: ignore[arg-type]
+
+
+def test_tick_iterations_count_every_solve(monkeypatch: pytest.MonkeyPatch) -> None:
+    """``HqpResult.iterations`` against the solver's own count of every solve of the tick,
+    kept or not (the held model's failed attempts, relaxations, retries)."""
+    from ftc_opt.qp import backends
+
+    solves: list[int] = []
+    original = backends.ProxsuiteBackend.solve
+
+    def counted(self: backends.ProxsuiteBackend, *args: object, **kw: object) -> object:
+        sol = original(self, *args, **kw)  # type: ignore[arg-type]
+        solves.append(sol.iterations)
+        return sol
+
+    monkeypatch.setattr(backends.ProxsuiteBackend, "solve", counted)
+    r = robot(ROBOT)
+    hqp = gfs_hqp(
+        r, [2], HqpSettings(held_speed=0.05, held_friction=0.5), gfs_index=gfs(ROBOT, (2,))
+    )
+    act = JointSelection(r.nq, (2,))
+    st = RobotState(r)
+    discarded = 0
+    for q, qd, xdd in random_states(ROBOT, 8, seed=11):
+        qd = 0.1 * qd
+        qd[2] = 0.01
+        st.update(q, qd)
+        solves.clear()
+        res = hqp.solve(st, 0.2 * xdd, act)
+        assert res.iterations == sum(solves)
+        discarded += res.iterations > sum(lv.iterations for lv in res.levels)
+    assert discarded >= 1  # the case the levels alone would miss

@@ -9,6 +9,11 @@ no torque *now* (oracle knowledge from the failure schedule, as in the paper's e
 returned torque must be exactly 0 on those joints. After each call ``xdd_star`` holds the task
 acceleration reference ẍ* the controller used (m/s^2), which episodes log and use to evaluate 𝓕;
 ``anticipated`` is the selection whose failure the controller guards against (or None).
+
+A controller whose :attr:`Controller.takes_torque_demand` is True also honours
+``set_torque_demand(joint, torque)`` (a torque asked of one actuated joint within the hand
+task's null space, :meth:`~ftc_opt.control.hqp.HierarchicalQP.set_torque_demand`): the active
+fault probe of :mod:`ftc_opt.detection` drives it.
 """
 
 from __future__ import annotations
@@ -37,6 +42,11 @@ class Controller(ABC):
     """Base class of every controller; see the module docstring for the contract."""
 
     name: str = "controller"
+
+    @property
+    def takes_torque_demand(self) -> bool:
+        """Whether ``set_torque_demand`` acts on this controller's command (False here)."""
+        return False
 
     def __init__(self, robot: RobotModel, gains: TaskGains | None = None) -> None:
         self.robot = robot

@@ -11,7 +11,8 @@ with the oracle. ``sensor``: the :class:`~.sensing.SensorModel` of the encoders 
 from, whose velocity lag the observer then matches (None: exact velocities).
 
 With ``active_probe`` > 0 in the settings, a wrapped controller that takes torque demands
-(``set_torque_demand``: :class:`~ftc_opt.control.hqp.HierarchicalQP`, the MPC's HQP) is asked
+(``takes_torque_demand``: :class:`~ftc_opt.control.hqp.HierarchicalQP`, the MPC in mode
+``"hqp"``) is asked
 for the :class:`~.probing.ActiveProbe`'s torques while every joint is announced healthy; other
 controllers are not probed (:attr:`ObservedController.probing` is None).
 
@@ -72,7 +73,7 @@ class ObservedController(Controller):
         self._set_demand = getattr(inner, "set_torque_demand", None)
         self.probing: ActiveProbe | None = None
         """The active probe (None: off, or a wrapped controller without torque demands)."""
-        if self.settings.active_probe > 0.0 and callable(self._set_demand):
+        if self.settings.active_probe > 0.0 and inner.takes_torque_demand:
             self.probing = ActiveProbe(inner.robot, self.settings, dt)
 
     def set_trajectory(self, trajectory: Any) -> None:

@@ -201,6 +201,12 @@ class MpcController(Controller):
         """Give the MPC the whole hand reference (else it extrapolates the current sample)."""
         self.trajectory = trajectory
 
+    @property
+    def takes_torque_demand(self) -> bool:
+        """True in mode ``"hqp"``, whose HQP makes the command; in mode ``"alone"`` the plan's
+        torques are applied, and a demand would have no effect."""
+        return self.mode == "hqp"
+
     def set_torque_demand(self, joint: int | None, torque: float = 0.0) -> None:
         """The HQP's torque demand (:meth:`HierarchicalQP.set_torque_demand`); in mode
         ``"alone"`` the plan's torques are applied and the demand has no effect."""

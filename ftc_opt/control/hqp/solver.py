@@ -168,6 +168,10 @@ class HqpResult:
     limit_slack: float  # ‖widening of the limit box‖∞, rad/s² (0 when it was feasible)
     total_us: float
     demand_met: bool | None = None  # the torque demand held at every level (None: no demand)
+    iterations: int = 0
+    """Every solver iteration of the tick: those in ``levels`` and those of solves whose result
+    was not kept (the limit relaxation, a level retried without the demand or damped, the held
+    model's attempt before the free one)."""
 
 
 class HierarchicalQP(Controller):
@@ -257,9 +261,8 @@ class HierarchicalQP(Controller):
         self._new_backends()
 
     def _new_backends(self) -> None:
-        self._backends: list[QpBackend] = [
-            make_backend(self.backend_name) for _ in range(len(self.levels) + 2)
-        ]
+        n = len(self.levels) + 2
+        self._backends: list[QpBackend] = [make_backend(self.backend_name) for _ in range(n)]
         # per (level, equalities, torque rows): the level's QP over one flat buffer (its sum
         # tells whether the data are finite), and the tick's torque rows per row count
         self._problems: dict[tuple[int, int, int], tuple[QpProblem, Array]] = {}
@@ -275,11 +278,14 @@ class HierarchicalQP(Controller):
         self._tau_lim_base[:] = s * self.robot.tau_max
         self._tau_lim[:] = self._tau_lim_base
 
+    @property
+    def takes_torque_demand(self) -> bool:  # True: see set_torque_demand
+        return True
+
     def set_torque_demand(self, joint: int | None, torque: float = 0.0) -> None:
-        """From the next tick on, the levels below the first keep Γ_j ≥ ``torque`` (N m) when it
-        is positive and Γ_j ≤ ``torque`` when negative, on ``joint`` while it is actuated; None:
-        no demand (the default, and after :meth:`reset`). An active fault probe
-        (:class:`~.problems.TorqueDemand`, :class:`~ftc_opt.detection.probing.ActiveProbe`)."""
+        """From the next tick on, the levels below the first keep Γ_j ≥ ``torque`` (N m) if it
+        is positive, Γ_j ≤ ``torque`` if negative, on ``joint`` while actuated; None: no demand
+        (the default, and after :meth:`reset`). An active fault probe (:class:`TorqueDemand`)."""
         self.demand.set(joint, torque)
 
     def reset(self, q0: Array) -> None:
@@ -296,12 +302,9 @@ class HierarchicalQP(Controller):
         self.last_result = None
 
     def warm_up(self, q0: Array) -> None:
-        """Solve one throwaway tick at (q0, q̇ = 0, ẍ* = 0) with every joint actuated, on a
-        scratch state, so that the first tick of an episode does not pay for the code's first
-        use (the compiled functions' first evaluation, the solver library's first solve): the
-        first tick of a campaign episode took 2-6 ms without it, against 0.2-0.5 ms later.
-        :meth:`reset` calls it, then resets the tasks and builds new solvers, so that nothing
-        of it reaches the episode."""
+        """One throwaway tick at (q0, q̇ = 0, ẍ* = 0), all joints actuated, on a scratch state:
+        an episode's first tick then does not pay for the code's first use (2-6 ms without it).
+        :meth:`reset` calls it, then resets the tasks and solvers (nothing reaches the episode)."""
         for lv in self.levels:
             for task in lv:
                 task.reset(q0)
@@ -396,6 +399,8 @@ class HierarchicalQP(Controller):
         res = self._solve(st, xdd_star, model, held, t0)
         if held and not res.found:  # the held model failed: the free one (no fallback before)
             res = self._solve(st, xdd_star, actuation, (), t0)
+        fallback = sum(lv.iterations for lv in res.levels if lv.name == "fallback")
+        res.iterations = self.iteration_budget - self._remaining + fallback
         return res
 
     def _solve(
