@@ -168,7 +168,8 @@ class Decision:
 @dataclass(frozen=True)
 class IsolationSettings:
     """Thresholds and times of :class:`FaultIsolator` (module docstring; N m, s, rad), and of
-    the :class:`~.probing.ActiveProbe` (``active_probe`` > 0; off by default)."""
+    the :class:`~.probing.ActiveProbe` (``active_probe`` > 0; off by default, on in
+    :data:`TORQUE_SENSOR_ISOLATION`)."""
 
     observer_gain: float = 100.0
     residual_time: float = 0.005
@@ -259,6 +260,7 @@ TORQUE_SENSOR_ISOLATION = IsolationSettings(
     unheld_ticks=3,
     recovery_probation=0,
     absorb_false_detections=False,
+    active_probe=1.2,
 )
 """Thresholds for the torque-sensor mismatch m = τ̃ − τ (N m): no model error reaches it, so the
 floor is the sensor noise (σ_τ = 0.05 N m through the residual filter, about 0.022 N m, times 7),
@@ -269,7 +271,11 @@ torque is announced free after 3 ticks (``unheld_ticks``, chosen on the `tuning`
 results/tuning/isolation_torque) instead of at the end of the lock window. No recovery
 probation, and a false detection leaves the baseline alone: the mismatch has no memory and no
 model error, so a recovered joint's filter restarts from the newest reading (neither rule was
-judged with sensors). The other settings are the observer's."""
+judged with sensors). While every joint is announced healthy, the
+:class:`~.probing.ActiveProbe` asks one joint at a time for 1.2 θ₀ (0.18 N m at rest) in the hand
+task's null space, so that a free actuator its command leaves unexcited is found (adopted on
+`tuning_seed3`: results/tuning/isolation_seed3/observer_torque.json). The other settings are the
+observer's."""
 
 
 def lock_window(
