@@ -3,8 +3,10 @@
 A campaign's episode records hold a SHA-256 of the logged trajectory (``log_sha256``), a function
 of the scenario and the code on one host. This reruns the first ``--n`` episodes of ``--method``
 per robot of a committed campaign folder (oracle detection: the campaign's own) and writes, per
-episode, the committed and the new digest and survival, with both hosts' descriptions, so that a
-new machine can be checked against committed results before its runs are mixed with them.
+episode, the committed and the new scenario id (the scenario is drawn again here, and a draw's
+floating-point bits can depend on the host), digest and survival, with both hosts'
+descriptions, so that a new machine can be checked against committed results before its runs
+are mixed with them.
 
     python experiments/host_digests.py --campaign standard --method hqp_gfs --n 4 \
         --out results/campaigns/standard/host_digests_hqp_gfs.json
@@ -49,8 +51,16 @@ def main(argv: list[str] | None = None) -> int:
                 {
                     "robot": robot,
                     "index": int(old["index"]),
-                    "committed": {"log_sha256": old["log_sha256"], "survived": old["survived"]},
-                    "here": {"log_sha256": new["log_sha256"], "survived": new["survived"]},
+                    "committed": {
+                        "scenario_id": old["scenario_id"],
+                        "log_sha256": old["log_sha256"],
+                        "survived": old["survived"],
+                    },
+                    "here": {
+                        "scenario_id": sc.id,
+                        "log_sha256": new["log_sha256"],
+                        "survived": new["survived"],
+                    },
                 }
             )
             print(rows[-1], flush=True)
@@ -60,13 +70,19 @@ def main(argv: list[str] | None = None) -> int:
         "committed_host": run.get("machine"),
         "committed_commit": run.get("commit"),
         "host": machine_description(),
+        "same_scenario": sum(
+            r["committed"]["scenario_id"] == r["here"]["scenario_id"] for r in rows
+        ),
         "same_digest": sum(r["committed"]["log_sha256"] == r["here"]["log_sha256"] for r in rows),
         "same_survival": sum(r["committed"]["survived"] == r["here"]["survived"] for r in rows),
         "episodes": rows,
         **provenance(),
     }
     atomic.write_json(args.out, out)
-    print(f"wrote {args.out}: {out['same_digest']}/{len(rows)} digests equal")
+    print(
+        f"wrote {args.out}: {out['same_scenario']}/{len(rows)} scenarios and "
+        f"{out['same_digest']}/{len(rows)} digests equal"
+    )
     return 0
 
 
