@@ -25,7 +25,9 @@ Survival has two forms (``--survival``):
   (method, robot) or over all of them pooled: P(X ≥ L) < α for X ~ Binomial(L + W, 1/2). With
   torque sensors most flips are chaos (the first detection at the same tick in both runs:
   results/tuning/isolation_wide/active_probe_torque_flips.json), and a count per cell is
-  decided by one or two of them; the test loses a cell at 5 of 5 flips, 7 of 8, 9 of 11.
+  decided by one or two of them; the test loses a cell at 5 of 5 flips, 7 of 8, 9 of 11, and
+  never with 4 flips or fewer. With five tests (four cells and the pool) a variant that is truly
+  no worse is dropped more often than one time in twenty: the rule leans towards the baseline.
 
     python experiments/compare_isolation_rules.py --out FILE BASELINE=DIR VARIANT=DIR ...
 
@@ -95,7 +97,10 @@ def outcomes(folder: Path) -> dict[tuple[str, str, str], bool]:
     out = {}
     for x in (folder / "episodes.jsonl").read_text().splitlines():
         line = json.loads(x)
-        out[(line["method"], line["robot"], line["scenario_id"])] = bool(line["survived"])
+        key = (line["method"], line["robot"], line["scenario_id"])
+        if key in out:
+            raise SystemExit(f"{folder}: episode {key} appears twice")
+        out[key] = bool(line["survived"])
     return out
 
 
@@ -105,7 +110,11 @@ def flips(
     """Per (method, robot) and pooled (``all``): the flips against the baseline (L survived by
     the baseline only, W by the variant only) and the sign test's p-value of L."""
     if variant.keys() != base.keys():
-        raise SystemExit("the two campaigns hold different episodes: they cannot be paired")
+        raise SystemExit(
+            f"the two campaigns hold different episodes ({len(base.keys() - variant.keys())} "
+            f"only in the baseline, {len(variant.keys() - base.keys())} only in the variant): "
+            "they cannot be paired"
+        )
     counts: dict[str, list[int]] = {"all": [0, 0]}
     for key in sorted(base):
         cell = counts.setdefault(f"{key[0]}/{key[1]}", [0, 0])
@@ -155,6 +164,8 @@ def main() -> None:
     named = [f.split("=", 1) for f in args.folders]
     if any(len(x) != 2 for x in named):
         ap.error(f"folders are NAME=DIR, got {args.folders}")
+    if len({name for name, _ in named}) != len(named):
+        ap.error(f"folder names must differ, got {[name for name, _ in named]}")
     results = {name: figures(Path(d)) for name, d in named}
     base_name, base_dir = named[0]
     base_outcomes = outcomes(Path(base_dir))

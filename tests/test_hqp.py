@@ -966,8 +966,11 @@ def test_every_solve_is_bounded_in_iterations(shipped: str) -> None:
     r = robot(shipped)
     hqp = make_hqp(shipped)
     backend = hqp._backends[0]
-    # the tick's budget, overshot by at most one outer iteration of inner ones
-    limit = hqp.iteration_budget + backend.max_iter_in  # type: ignore[attr-defined]
+    # proxsuite counts up to m + 1 inner iterations per outer one (m = max_iter_in): the tick's
+    # budget times (1 + 1/m), plus one outer iteration for each limit relaxation that starts
+    # once it is spent (at most two per tick without the held model)
+    m = backend.max_iter_in  # type: ignore[attr-defined]
+    limit = hqp.iteration_budget * (m + 1) / m + 2 * (m + 1)
     st = RobotState(r)
     rng = np.random.default_rng(3)
     for _ in range(30):
@@ -975,7 +978,7 @@ def test_every_solve_is_bounded_in_iterations(shipped: str) -> None:
         res = hqp.solve(st, rng.normal(0, 50.0, 3), JointSelection(K, (int(rng.integers(K)),)))
         fallback = sum(lv.iterations for lv in res.levels if lv.name == "fallback")
         assert res.iterations - fallback <= limit  # every solve of the tick, kept or not
-        assert fallback <= hqp.fallback_iterations + backend.max_iter_in  # type: ignore[attr-defined]
+        assert fallback <= hqp.fallback_iterations * (m + 1) / m
         assert np.all(np.isfinite(res.tau))
 
 

@@ -11,7 +11,8 @@ import pytest
 from conftest import dynamics, gfs, random_states, robot
 
 from ftc_opt.app.methods import make_controller
-from ftc_opt.control.hqp import HeldJoints, HqpSettings, gfs_hqp
+from ftc_opt.control.base import Controller
+from ftc_opt.control.hqp import HeldJoints, HqpSettings, HqpStatus, gfs_hqp
 from ftc_opt.detection import ActiveProbe, IsolationSettings, JointMode, ObservedController
 from ftc_opt.detection.sensing import EncoderSensor, SensorModel
 from ftc_opt.errors import DetectionConfigError, ShapeError
@@ -82,7 +83,17 @@ def test_torque_demand_on_a_failed_joint_is_ignored_and_cleared_by_reset() -> No
 
 
 @pytest.mark.parametrize(
-    ("joint", "torque"), [(True, 1.0), (7, 1.0), (-1, 1.0), (1.0, 1.0), (0, float("nan"))]
+    ("joint", "torque"),
+    [
+        (True, 1.0),
+        (7, 1.0),
+        (-1, 1.0),
+        (1.0, 1.0),
+        (0, float("nan")),
+        (0, None),
+        (0, "1"),
+        (0, True),
+    ],
 )
 def test_torque_demand_is_validated(joint: object, torque: float) -> None:
     hqp = gfs_hqp(robot(ROBOT), [1], gfs_index=gfs(ROBOT, (1,)))
@@ -142,13 +153,24 @@ def test_probe_settings_are_validated() -> None:
     )
     assert osf.probing is None  # no torque demands: not probed
 
+    class Claims(Controller):  # says it takes demands, has no set_torque_demand
+        @property
+        def takes_torque_demand(self) -> bool:
+            return True
+
+        def compute(self, st: RobotState, ref: object, act: object, t: float) -> np.ndarray:
+            return np.zeros(self.k)
+
+    with pytest.raises(DetectionConfigError, match="set_torque_demand"):
+        ObservedController(Claims(r), IsolationSettings(active_probe=1.0))
+
 
 @pytest.mark.parametrize(("mode", "probed"), [("hqp", True), ("alone", False)])
 def test_mpc_is_probed_only_where_its_hqp_makes_the_command(mode: str, probed: bool) -> None:
     r = robot("humanoid_arm")
     mpc = MpcController(
-        r, [r.joint_names[3]], mode=mode, N=4, solver="gn-hpipm", compile_mode="vm",
-        dynamics=dynamics("humanoid_arm"),
+        r, [r.joint_names[3]], mode=mode, N=4, solver="gn-hpipm",  # type: ignore[arg-type]
+        compile_mode="vm", dynamics=dynamics("humanoid_arm"),
     )  # fmt: skip
     assert mpc.takes_torque_demand is probed
     ctl = ObservedController(mpc, IsolationSettings(active_probe=1.0))
@@ -267,9 +289,11 @@ def test_held_joints_model_and_validation() -> None:
             HeldJoints(*bad)  # type: ignore[arg-type]
 
 
-def test_tick_iterations_count_every_solve(monkeypatch: pytest.MonkeyPatch) -> None:
+@pytest.mark.parametrize("budget", [800, 30])
+def test_tick_iterations_count_every_solve(monkeypatch: pytest.MonkeyPatch, budget: int) -> None:
     """``HqpResult.iterations`` against the solver's own count of every solve of the tick,
-    kept or not (the held model's failed attempts, relaxations, retries)."""
+    kept or not: relaxations, the demand's retry and, with a small budget, the held model's
+    failed attempt, the free one after it and the task fallback."""
     from ftc_opt.qp import backends
 
     solves: list[int] = []
@@ -282,18 +306,25 @@ def test_tick_iterations_count_every_solve(monkeypatch: pytest.MonkeyPatch) -> N
 
     monkeypatch.setattr(backends.ProxsuiteBackend, "solve", counted)
     r = robot(ROBOT)
-    hqp = gfs_hqp(
-        r, [2], HqpSettings(held_speed=0.05, held_friction=0.5), gfs_index=gfs(ROBOT, (2,))
-    )
+    settings = HqpSettings(held_speed=0.05, held_friction=0.5, iteration_budget=budget)
+    hqp = gfs_hqp(r, [2], settings, gfs_index=gfs(ROBOT, (2,)))
     act = JointSelection(r.nq, (2,))
     st = RobotState(r)
     discarded = 0
-    for q, qd, xdd in random_states(ROBOT, 8, seed=11):
+    seen: set[HqpStatus] = set()
+    for i, (q, qd, xdd) in enumerate(random_states(ROBOT, 8, seed=11)):
         qd = 0.1 * qd
         qd[2] = 0.01
         st.update(q, qd)
+        if i % 2:
+            hqp.set_torque_demand(5, 10.0)  # beyond reach: retried without it
+        else:
+            hqp.set_torque_demand(None)
         solves.clear()
         res = hqp.solve(st, 0.2 * xdd, act)
         assert res.iterations == sum(solves)
         discarded += res.iterations > sum(lv.iterations for lv in res.levels)
+        seen.add(res.status)
     assert discarded >= 1  # the case the levels alone would miss
+    if budget == 30:
+        assert HqpStatus.TASK_FALLBACK in seen

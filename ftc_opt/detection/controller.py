@@ -12,9 +12,9 @@ from, whose velocity lag the observer then matches (None: exact velocities).
 
 With ``active_probe`` > 0 in the settings, a wrapped controller that takes torque demands
 (``takes_torque_demand``: :class:`~ftc_opt.control.hqp.HierarchicalQP`, the MPC in mode
-``"hqp"``) is asked
-for the :class:`~.probing.ActiveProbe`'s torques while every joint is announced healthy; other
-controllers are not probed (:attr:`ObservedController.probing` is None).
+``"hqp"``) is asked for the :class:`~.probing.ActiveProbe`'s torques while every joint is
+announced healthy; other controllers are not probed (:attr:`ObservedController.probing` is
+None).
 
 When that model has joint torque sensors, no observer runs: the isolator reads the mismatch
 m = τ̃ − τ between the state's measured torque (``RobotState.tau_measured``, which the episode
@@ -73,6 +73,11 @@ class ObservedController(Controller):
         self._set_demand = getattr(inner, "set_torque_demand", None)
         self.probing: ActiveProbe | None = None
         """The active probe (None: off, or a wrapped controller without torque demands)."""
+        if inner.takes_torque_demand and not callable(self._set_demand):
+            raise DetectionConfigError(
+                f"{type(inner).__name__} says it takes torque demands but has no "
+                "set_torque_demand(joint, torque)"
+            )
         if self.settings.active_probe > 0.0 and inner.takes_torque_demand:
             self.probing = ActiveProbe(inner.robot, self.settings, dt)
 

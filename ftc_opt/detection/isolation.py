@@ -272,10 +272,10 @@ results/tuning/isolation_torque) instead of at the end of the lock window. No re
 probation, and a false detection leaves the baseline alone: the mismatch has no memory and no
 model error, so a recovered joint's filter restarts from the newest reading (neither rule was
 judged with sensors). While every joint is announced healthy, the
-:class:`~.probing.ActiveProbe` asks one joint at a time for 1.2 θ₀ (0.18 N m at rest) in the hand
-task's null space, so that a free actuator its command leaves unexcited is found (adopted on
-`tuning_seed3`: results/tuning/isolation_seed3/observer_torque.json). The other settings are the
-observer's."""
+:class:`~.probing.ActiveProbe` asks one joint at a time for 1.2 θ₀ / (1 − c_r) ≈ 0.18 N m in
+the hand task's null space, so that a free actuator its command leaves unexcited is found
+(adopted on `tuning_seed3`: results/tuning/isolation_seed3/observer_torque.json). The other
+settings are the observer's."""
 
 
 def lock_window(

@@ -204,12 +204,12 @@ class MpcController(Controller):
     @property
     def takes_torque_demand(self) -> bool:
         """True in mode ``"hqp"``, whose HQP makes the command; in mode ``"alone"`` the plan's
-        torques are applied, and a demand would have no effect."""
+        torques are applied once a plan is usable, so a demand would act only before it."""
         return self.mode == "hqp"
 
     def set_torque_demand(self, joint: int | None, torque: float = 0.0) -> None:
         """The HQP's torque demand (:meth:`HierarchicalQP.set_torque_demand`); in mode
-        ``"alone"`` the plan's torques are applied and the demand has no effect."""
+        ``"alone"`` it acts only while no plan is usable (the HQP then makes the command)."""
         self.hqp.set_torque_demand(joint, torque)
 
     def reset(self, q0: Array) -> None:

@@ -199,9 +199,10 @@ class TorqueDemand:
             raise ShapeError(f"the demanded joint must be an index 0..{self.k - 1}, got {joint!r}")
         if not 0 <= joint < self.k:
             raise ShapeError(f"the demanded joint must be an index 0..{self.k - 1}, got {joint}")
+        real = isinstance(torque, (int, float, np.floating)) and not isinstance(torque, bool)
+        if not (real and math.isfinite(float(torque))):
+            raise ShapeError(f"the demanded torque must be a finite number (N m), got {torque!r}")
         p = float(torque)
-        if not math.isfinite(p):
-            raise ShapeError(f"the demanded torque must be finite (N m), got {torque!r}")
         self.joint, self.torque = int(joint), p
 
     def row(self, act: JointSelection) -> int:

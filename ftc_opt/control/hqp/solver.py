@@ -109,7 +109,9 @@ def joint_command(
 
 
 def _outer_limit(backend: QpBackend, iterations: int) -> int:
-    """Outer iterations that keep a proxsuite solve within ``iterations`` inner ones."""
+    """Outer iterations for a proxsuite solve of about ``iterations`` inner ones: n = ⌊iterations
+    / m⌋ (at least 1) with m = ``max_iter_in``. Proxsuite counts up to m + 1 inner iterations
+    per outer one, so a solve uses at most n (m + 1), i.e. iterations (1 + 1/m), or m + 1."""
     inner = int(getattr(backend, "max_iter_in", 1))
     return max(1, iterations // max(1, inner))
 
@@ -168,10 +170,9 @@ class HqpResult:
     limit_slack: float  # ‖widening of the limit box‖∞, rad/s² (0 when it was feasible)
     total_us: float
     demand_met: bool | None = None  # the torque demand held at every level (None: no demand)
-    iterations: int = 0
-    """Every solver iteration of the tick: those in ``levels`` and those of solves whose result
-    was not kept (the limit relaxation, a level retried without the demand or damped, the held
-    model's attempt before the free one)."""
+    iterations: int = 0  # every solver iteration of the tick (proxsuite inner iterations; 0
+    # with qpsolvers backends): those in ``levels`` and those of solves whose result was not kept
+    # (limit relaxations, a level retried without the demand or damped, the held model's attempt)
 
 
 class HierarchicalQP(Controller):
