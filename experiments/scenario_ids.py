@@ -1,0 +1,69 @@
+"""Compare the scenario ids of two campaign folders drawn from the same distribution.
+
+A scenario's id hashes its content (``Scenario.id``), so two folders of the same distribution
+should list the same ids. Folders written on different hosts may not: a draw's floating-point
+bits (the directions of its motion, from norms and forward kinematics) can depend on the CPU.
+This writes how many ids differ and the motion families and start postures of those scenarios
+(from the second folder's episode records).
+
+    python experiments/scenario_ids.py results/campaigns/standard \\
+        results/campaigns/standard_observer_torque \\
+        --out results/campaigns/standard_observer_torque/scenario_ids.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+from ftc_opt import atomic
+from ftc_opt.app.provenance import provenance
+
+
+def _meta(folder: Path) -> tuple[dict[str, Any], dict[str, Any]]:
+    """A folder's campaign.json and run.json."""
+    return (
+        json.loads((folder / "campaign.json").read_text()),
+        json.loads((folder / "run.json").read_text()),
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("first", type=Path)
+    ap.add_argument("second", type=Path)
+    ap.add_argument("--out", type=Path, required=True)
+    args = ap.parse_args(argv)
+    (a, run_a), (b, run_b) = _meta(args.first), _meta(args.second)
+    if a["distribution"] != b["distribution"]:
+        raise SystemExit("the folders were drawn from different distributions")
+    if len(a["scenarios"]) != len(b["scenarios"]):
+        raise SystemExit("the folders hold different numbers of scenarios")
+    differ = {y for x, y in zip(a["scenarios"], b["scenarios"], strict=True) if x != y}
+    seen: set[str] = set()
+    families: Counter[str] = Counter()
+    for line in (args.second / "episodes.jsonl").read_text().splitlines():
+        ep = json.loads(line)
+        sid = ep["scenario_id"]
+        if sid in seen:
+            continue
+        seen.add(sid)
+        families[f"{ep['motion']}/{ep['start']}/{'differs' if sid in differ else 'same'}"] += 1
+    out = {
+        "first": {"folder": str(args.first), "machine": run_a.get("machine")},
+        "second": {"folder": str(args.second), "machine": run_b.get("machine")},
+        "scenarios": len(a["scenarios"]),
+        "ids_differ": len(differ),
+        "by_motion_start": dict(sorted(families.items())),
+        **provenance(),
+    }
+    atomic.write_json(args.out, out)
+    print(f"wrote {args.out}: {len(differ)} of {len(a['scenarios'])} scenario ids differ")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
