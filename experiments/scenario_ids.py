@@ -38,7 +38,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args(argv)
     (a, run_a), (b, run_b) = _meta(args.first), _meta(args.second)
-    if a["distribution"] != b["distribution"]:
+
+    def drawn(meta: dict[str, Any]) -> dict[str, Any]:  # the methods run draw nothing
+        return {k: v for k, v in meta["distribution"].items() if k != "methods"}
+
+    if drawn(a) != drawn(b):
         raise SystemExit("the folders were drawn from different distributions")
     if len(a["scenarios"]) != len(b["scenarios"]):
         raise SystemExit("the folders hold different numbers of scenarios")
