@@ -2,7 +2,11 @@
 
 A :class:`Scenario` is a frozen, JSON-serialisable record of everything an episode needs besides
 the controller: robot, start posture, hand motion, failure events, plant model error and sensor.
-Its ``id`` is a hash of its content, so the same draw has the same id on every machine.
+Its ``id`` is a hash of its content, so two draws with the same bits have the same id. The bits
+of a motion's directions (norms, forward kinematics) can depend on the CPU's vectorised kernels:
+50 of the 320 `standard` scenarios drawn on an AMD EPYC have other ids than those drawn on an
+Intel Xeon, all of them ``straight``, ``circle`` or ``p2p`` motions
+(results/campaigns/standard_observer_torque/scenario_ids.json).
 
 How scenarios are drawn from it (seeds, the families of draws) is :mod:`.sampling`.
 
