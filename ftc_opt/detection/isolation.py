@@ -168,8 +168,7 @@ class Decision:
 @dataclass(frozen=True)
 class IsolationSettings:
     """Thresholds and times of :class:`FaultIsolator` (module docstring; N m, s, rad), and of
-    the :class:`~.probing.ActiveProbe` (``active_probe`` > 0; off by default, on in
-    :data:`TORQUE_SENSOR_ISOLATION`)."""
+    the :class:`~.probing.ActiveProbe` (``active_probe`` > 0; off by default)."""
 
     observer_gain: float = 100.0
     residual_time: float = 0.005
@@ -260,7 +259,6 @@ TORQUE_SENSOR_ISOLATION = IsolationSettings(
     unheld_ticks=3,
     recovery_probation=0,
     absorb_false_detections=False,
-    active_probe=1.2,
 )
 """Thresholds for the torque-sensor mismatch m = τ̃ − τ (N m): no model error reaches it, so the
 floor is the sensor noise (σ_τ = 0.05 N m through the residual filter, about 0.022 N m, times 7),
@@ -271,10 +269,10 @@ torque is announced free after 3 ticks (``unheld_ticks``, chosen on the `tuning`
 results/tuning/isolation_torque) instead of at the end of the lock window. No recovery
 probation, and a false detection leaves the baseline alone: the mismatch has no memory and no
 model error, so a recovered joint's filter restarts from the newest reading (neither rule was
-judged with sensors). While every joint is announced healthy, the
-:class:`~.probing.ActiveProbe` asks one joint at a time for 1.2 θ₀ / (1 − c_r) ≈ 0.18 N m in
-the hand task's null space, so that a free actuator its command leaves unexcited is found
-(adopted on `tuning_seed3`: results/tuning/isolation_seed3/observer_torque.json). The other
+judged with sensors). No active probe: with ``active_probe`` = 1.2 it was adopted on
+`tuning_seed3` (results/tuning/isolation_seed3/observer_torque.json) and taken back after
+`standard`, where it isolated many more free failures but cost survival
+(results/detection/standard_observer_torque_probe_effect.json; docs/detection.md). The other
 settings are the observer's."""
 
 
