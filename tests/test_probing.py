@@ -12,7 +12,14 @@ from conftest import dynamics, gfs, random_states, robot
 
 from ftc_opt.app.methods import make_controller
 from ftc_opt.control.base import Controller
-from ftc_opt.control.hqp import HeldJoints, HqpSettings, HqpStatus, gfs_hqp
+from ftc_opt.control.hqp import (
+    HandTask,
+    HeldJoints,
+    HierarchicalQP,
+    HqpSettings,
+    HqpStatus,
+    gfs_hqp,
+)
 from ftc_opt.detection import ActiveProbe, IsolationSettings, JointMode, ObservedController
 from ftc_opt.detection.sensing import EncoderSensor, SensorModel
 from ftc_opt.errors import DetectionConfigError, ShapeError
@@ -163,6 +170,10 @@ def test_probe_settings_are_validated() -> None:
 
     with pytest.raises(DetectionConfigError, match="set_torque_demand"):
         ObservedController(Claims(r), IsolationSettings(active_probe=1.0))
+    hand_only = HierarchicalQP(r, [[HandTask()]])  # no level below the hand: nothing to demand
+    assert not hand_only.takes_torque_demand
+    assert ObservedController(hand_only, IsolationSettings(active_probe=1.0)).probing is None
+    assert gfs_hqp(r, [1], gfs_index=gfs(ROBOT, (1,))).takes_torque_demand
 
 
 @pytest.mark.parametrize(("mode", "probed"), [("hqp", True), ("alone", False)])

@@ -280,8 +280,8 @@ class HierarchicalQP(Controller):
         self._tau_lim[:] = self._tau_lim_base
 
     @property
-    def takes_torque_demand(self) -> bool:  # True: see set_torque_demand
-        return True
+    def takes_torque_demand(self) -> bool:  # with a level below the first: set_torque_demand
+        return len(self.levels) > 1
 
     def set_torque_demand(self, joint: int | None, torque: float = 0.0) -> None:
         """From the next tick on, the levels below the first keep Γ_j ≥ ``torque`` (N m) if it
