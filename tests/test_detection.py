@@ -958,14 +958,17 @@ def test_a_still_joint_that_nothing_holds_is_not_taken_for_locked() -> None:
     assert _still_failure(2.0, blind)[-1] is JointMode.LOCKED
 
 
-def _brake_release(dead: bool, settings: IsolationSettings) -> list[tuple[int, JointMode]]:
+def _brake_release(
+    dead: bool, settings: IsolationSettings, slip: int = 150
+) -> list[tuple[int, JointMode]]:
     """A joint braked still from tick 60 by a brake holding −6 N m, released at tick 150, after
-    which it moves at 0.5 rad/s with its actuator back (``dead`` False) or still without it."""
+    which it moves at 0.5 rad/s for ``slip`` ticks with its actuator back (``dead`` False) or
+    still without it (a free joint that friction had held, slipping)."""
 
     def lost(i: int, tau: float) -> float:
         return 0.0 if i < 60 else (-6.0 - tau if i < 150 else (-tau if dead else 0.0))
 
-    return _synthetic_joint(settings, 300, lost, lambda i: 0.5 if i >= 150 else 0.0)
+    return _synthetic_joint(settings, 300, lost, lambda i: 0.5 if 150 <= i < 150 + slip else 0.0)
 
 
 def test_a_recovery_on_probation_is_not_detected_again_and_a_false_one_is_found() -> None:
@@ -986,6 +989,29 @@ def test_a_recovery_on_probation_is_not_detected_again_and_a_false_one_is_found(
     assert dead[3][0] < 160
     late = _brake_release(True, off)
     assert late[3][1] is JointMode.PENDING and late[-1][1] is JointMode.FREE
+
+
+def test_a_released_brake_restarts_its_residual_only_where_it_was_locked() -> None:
+    """``restart_on_release``: a brake released on a working actuator leaves no detection
+    behind (without the rule the decaying residual of the torque it held is detected again); a
+    brake released on a dead actuator (a free joint taken for locked) is detected from the
+    commands that do not act, its onset scanned only from the restart, and announced free."""
+    off = IsolationSettings()
+    assert not off.restart_on_release  # off by default
+    on = replace(off, restart_on_release=True)
+    lock = [(66, JointMode.PENDING), (71, JointMode.LOCKED), (151, JointMode.HEALTHY)]
+    assert _brake_release(False, on) == lock
+    again = _brake_release(False, off)
+    assert again[:3] == lock and again[3][1] is JointMode.PENDING and again[3][0] < 160
+    dead = _brake_release(True, on)
+    assert dead[:3] == lock and dead[3][1] is JointMode.PENDING, dead
+    assert dead[3][0] <= 160 and dead[-1][1] is JointMode.FREE, dead
+    assert JointMode.LOCKED not in [m for _, m in dead[3:]], dead
+    # a free joint that friction held, taken for locked, slips for 3 ticks and sticks again:
+    # it was just seen to move, so it is not taken for locked again (the truth is free)
+    stuck = _brake_release(True, on, slip=3)
+    assert stuck[:3] == lock and stuck[-1][1] is JointMode.FREE, stuck
+    assert JointMode.LOCKED not in [m for _, m in stuck[3:]], stuck
 
 
 def _lasting_offset(settings: IsolationSettings) -> list[tuple[int, JointMode]]:
