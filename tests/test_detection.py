@@ -571,7 +571,9 @@ def test_a_recovered_joint_restarts_its_residual_at_its_baseline() -> None:
     r = robot(ROBOT)
     k, dt = r.nq, 0.002
     for on in (True, False):
-        settings = IsolationSettings(restart_on_recovery=on, recovery_probation=0)
+        settings = IsolationSettings(
+            restart_on_recovery=on, recovery_probation=0, restart_on_release=False
+        )
         iso = FaultIsolator(r, settings, dt=dt)
         res = np.full(k, 0.3)  # a steady model-error residual: the baseline follows it
         for i in range(800):
@@ -977,7 +979,7 @@ def test_a_recovery_on_probation_is_not_detected_again_and_a_false_one_is_found(
     restarted residual shows nothing, and the recovery stands. A brake released on a dead
     actuator: on probation the commands that do not act announce it free, without a new
     detection."""
-    off = IsolationSettings()
+    off = replace(IsolationSettings(), restart_on_release=False)
     assert off.recovery_probation == 0
     base = replace(off, recovery_probation=50)
     lock = [(66, JointMode.PENDING), (71, JointMode.LOCKED), (151, JointMode.HEALTHY)]
@@ -996,8 +998,7 @@ def test_a_released_brake_restarts_its_residual_only_where_it_was_locked() -> No
     behind (without the rule the decaying residual of the torque it held is detected again); a
     brake released on a dead actuator (a free joint taken for locked) is detected from the
     commands that do not act, its onset scanned only from the restart, and announced free."""
-    off = IsolationSettings()
-    assert not off.restart_on_release  # off by default
+    off = replace(IsolationSettings(), restart_on_release=False)
     on = replace(off, restart_on_release=True)
     lock = [(66, JointMode.PENDING), (71, JointMode.LOCKED), (151, JointMode.HEALTHY)]
     assert _brake_release(False, on) == lock
