@@ -9,6 +9,7 @@ import functools
 import itertools
 from collections.abc import Callable
 from dataclasses import replace
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -911,17 +912,20 @@ def _synthetic_joint(
     ticks: int,
     lost: Callable[[int, float], float],
     speed: Callable[[int], float] = lambda i: 0.0,
+    keep: list[Any] | None = None,
 ) -> list[tuple[int, JointMode]]:
     """(tick, mode) decisions of an isolator fed one joint (humanoid_arm's shoulder yaw) moving
     at ``speed(i)`` rad/s, commanded 8 N m while announced healthy and the probe otherwise, whose
     unexplained torque over the period after tick i is ``lost(i, command)`` (N m): the residual
     is the observer's recursion on it, restarted where the isolator asks (as
-    :class:`ObservedController` has the observer do)."""
+    :class:`ObservedController` has the observer do); the isolator is appended to ``keep``."""
     from ftc_opt.detection import FaultIsolator
 
     r = robot(ROBOT)
     k, dt, j = r.nq, 0.002, 2
     iso = FaultIsolator(r, settings, dt=dt)
+    if keep is not None:
+        keep.append(iso)
     a = settings.observer_gain * dt
     q, qd = r.home.copy(), np.zeros(k)
     res, tau = np.zeros(k), np.zeros(k)
@@ -961,16 +965,15 @@ def test_a_still_joint_that_nothing_holds_is_not_taken_for_locked() -> None:
 
 
 def _brake_release(
-    dead: bool, settings: IsolationSettings, slip: int = 150
+    dead: bool, settings: IsolationSettings, keep: list[Any] | None = None
 ) -> list[tuple[int, JointMode]]:
     """A joint braked still from tick 60 by a brake holding −6 N m, released at tick 150, after
-    which it moves at 0.5 rad/s for ``slip`` ticks with its actuator back (``dead`` False) or
-    still without it (a free joint that friction had held, slipping)."""
+    which it moves at 0.5 rad/s with its actuator back (``dead`` False) or still without it."""
 
     def lost(i: int, tau: float) -> float:
         return 0.0 if i < 60 else (-6.0 - tau if i < 150 else (-tau if dead else 0.0))
 
-    return _synthetic_joint(settings, 300, lost, lambda i: 0.5 if 150 <= i < 150 + slip else 0.0)
+    return _synthetic_joint(settings, 300, lost, lambda i: 0.5 if i >= 150 else 0.0, keep)
 
 
 def test_a_recovery_on_probation_is_not_detected_again_and_a_false_one_is_found() -> None:
@@ -1004,15 +1007,15 @@ def test_a_released_brake_restarts_its_residual_only_where_it_was_locked() -> No
     assert _brake_release(False, on) == lock
     again = _brake_release(False, off)
     assert again[:3] == lock and again[3][1] is JointMode.PENDING and again[3][0] < 160
-    dead = _brake_release(True, on)
+    kept: list[Any] = []
+    dead = _brake_release(True, on, kept)
     assert dead[:3] == lock and dead[3][1] is JointMode.PENDING, dead
     assert dead[3][0] <= 160 and dead[-1][1] is JointMode.FREE, dead
     assert JointMode.LOCKED not in [m for _, m in dead[3:]], dead
-    # a free joint that friction held, taken for locked, slips for 3 ticks and sticks again:
-    # it was just seen to move, so it is not taken for locked again (the truth is free)
-    stuck = _brake_release(True, on, slip=3)
-    assert stuck[:3] == lock and stuck[-1][1] is JointMode.FREE, stuck
-    assert JointMode.LOCKED not in [m for _, m in stuck[3:]], stuck
+    # the onset of the new detection is not placed before the restart (tick 152: the
+    # release is announced at tick 151, the restarted residual is the next tick's), where the
+    # residual held the brake's torque that the restart dropped
+    assert kept[0]._onset[2] >= 152
 
 
 def _lasting_offset(settings: IsolationSettings) -> list[tuple[int, JointMode]]:

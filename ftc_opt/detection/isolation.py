@@ -93,10 +93,7 @@ fault. With ``restart_on_release`` the same restart is made only where a joint a
 moves again (a released brake): the brake's torque then ends at once, whereas a free or degraded
 actuator announced healthy again may still be failed (a false recovery), and its residual is the
 evidence. A detection after a restart scans for its onset only from the restart on: the residual
-before it held what the restart dropped, which no fit of the commands explains. And a joint
-released less than ``history`` ticks ago is not announced locked again (its ŝ decides): it was
-just seen to move, so what stills it now is not a brake but, with a dead actuator, its gearbox's
-friction (a free joint taken for locked that slipped and stuck again). With
+before it held what the restart dropped, which no fit of the commands explains. With
 ``recovery_probation`` > 0 (off by default) ticks the restart is made and the joint is
 on probation that long: a fit of the commands given since (:class:`~.fit.RecoveryWatch`), which act
 if the actuator is back, announces it free or degraded as soon as they excite it and ŝ says so,
@@ -404,7 +401,6 @@ class FaultIsolator:
         self._onset = np.zeros(k, dtype=int)  # tick k₀ at which the fault began
         self._grace_until = 0  # no detection before this tick (after a recovery)
         self._restarted = np.zeros(k, dtype=int)  # first tick of the residual's restart
-        self._released = np.zeros(k, dtype=int)  # tick of the last release (restart_on_release)
         self._raised_until = np.zeros(k, dtype=int)  # θ_j raised before it (false detection)
         self.actuation = JointSelection(k, ())
         self._t = 0.0
@@ -450,8 +446,6 @@ class FaultIsolator:
                 restart = self.baseline[j]  # the observer's residual restarts there too
                 self.restarts.append((j, float(restart)))
                 self._restarted[j] = self._n  # the next tick's residual is the restarted one
-                if released and cfg.restart_on_release:
-                    self._released[j] = self._n
             ticks = self.settings.recovery_probation if recovered else watch
             if ticks:
                 self._watch[j] = RecoveryWatch(self._chain, ticks, float(self._min_exc[j]), self._n)
@@ -583,13 +577,11 @@ class FaultIsolator:
         drift: float,
         speed: float,
     ) -> None:
-        """Announce joint j locked if it has been still and held over a whole lock window (and
-        was not released within the history), else by ŝ: free (also while unknown; not again),
-        degraded or healthy."""
+        """Announce joint j locked if it has been still and held over a whole lock window,
+        else by ŝ: free (also while unknown; not again), degraded or healthy."""
         s = self.settings
-        released = self._released[j] > 0 and self._n - int(self._released[j]) < s.history
         if since >= s.lock_ticks and drift <= s.move_span and speed <= s.move_speed:
-            if not released and drift < s.lock_span and self._holds_torque(j, recent):
+            if drift < s.lock_span and self._holds_torque(j, recent):
                 self._set(j, JointMode.LOCKED)
                 return
         sh = self._scale(j, fit)
