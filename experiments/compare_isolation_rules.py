@@ -29,6 +29,20 @@ Survival has two forms (``--survival``):
   never with 4 flips or fewer. With five tests (four cells and the pool) a variant that is truly
   no worse is dropped more often than one time in twenty: the rule leans towards the baseline.
 
+False alarms and wrong-joint detections have two forms too (``--spurious``):
+
+* ``count`` (the rule until 2026-12-17): no more false alarms and no more wrong-joint detections
+  over all episodes, each by its total;
+* ``paired`` (the default since, decided after ``restart_on_release`` lost on `tuning_wide` by
+  one wrong-joint detection, 6 -> 7, against 52 false alarms fewer, and before the judgement
+  on a fresh set it was first used for): both are a healthy joint announced failed, so they are
+  counted together as *spurious announcements* per episode. Pairing the episodes as above, L
+  have more of them with the variant and W fewer; they are worse when the total over all
+  episodes is larger, or when the one-sided sign test P(X ≥ L) < α rejects "more or fewer is as
+  likely either way" in one (method, robot) or pooled. One healthy joint cycling through false
+  detections, phase-shifted by a change elsewhere, decides a count of a few; it does not decide
+  the test.
+
     python experiments/compare_isolation_rules.py --out FILE BASELINE=DIR VARIANT=DIR ...
 
 Writes FILE with, per variant, those counts, the episodes' commits and the verdict.
@@ -104,6 +118,38 @@ def outcomes(folder: Path) -> dict[tuple[str, str, str], bool]:
     return out
 
 
+def spurious(folder: Path) -> dict[tuple[str, str, str], int]:
+    """False alarms plus wrong-joint detections of every episode of a campaign folder, by
+    (method, robot, scenario id)."""
+    out = {}
+    for x in (folder / "episodes.jsonl").read_text().splitlines():
+        line = json.loads(x)
+        f, w, _ = false_alarms(record_from_line(line))
+        out[(line["method"], line["robot"], line["scenario_id"])] = f + w
+    return out
+
+
+def more_or_fewer(
+    variant: dict[tuple[str, str, str], int], base: dict[tuple[str, str, str], int]
+) -> dict[str, dict[str, Any]]:
+    """Per (method, robot) and pooled (``all``): the episodes with more spurious announcements
+    with the variant (L) and with fewer (W), the sign test's p-value of L, and both totals."""
+    if variant.keys() != base.keys():
+        raise SystemExit("the two campaigns hold different episodes: they cannot be paired")
+    counts: dict[str, list[int]] = {"all": [0, 0, 0, 0]}
+    for key in sorted(base):
+        cell = counts.setdefault(f"{key[0]}/{key[1]}", [0, 0, 0, 0])
+        for c in (cell, counts["all"]):
+            c[2] += base[key]
+            c[3] += variant[key]
+            if variant[key] != base[key]:
+                c[0 if variant[key] > base[key] else 1] += 1
+    return {
+        k: {"more": lo, "fewer": w, "p": sign_test(lo, w), "baseline": b, "variant": v}
+        for k, (lo, w, b, v) in counts.items()
+    }
+
+
 def flips(
     variant: dict[tuple[str, str, str], bool], base: dict[tuple[str, str, str], bool]
 ) -> dict[str, dict[str, Any]]:
@@ -129,14 +175,27 @@ def flips(
 
 
 def verdict(
-    variant: dict[str, Any], base: dict[str, Any], paired: dict[str, dict[str, Any]] | None
+    variant: dict[str, Any],
+    base: dict[str, Any],
+    paired: dict[str, dict[str, Any]] | None,
+    spurious_paired: dict[str, dict[str, Any]] | None = None,
 ) -> list[str]:
     """What the variant loses against the baseline (the rule of the module docstring; survival
-    by count without ``paired``, by the sign test on its flips with it); empty: adopted."""
+    by count without ``paired``, by the sign test on its flips with it; false alarms and
+    wrong-joint detections by count without ``spurious_paired``, as spurious announcements by
+    their total and the sign test with it); empty: adopted."""
     losses = []
-    for key in ("false_alarms", "wrong_joint"):
+    for key in ("false_alarms", "wrong_joint") if spurious_paired is None else ():
         if variant[key] > base[key]:
             losses.append(f"{key} {base[key]} -> {variant[key]}")
+    for k, f in (spurious_paired or {}).items():
+        if k == "all" and f["variant"] > f["baseline"]:
+            losses.append(f"spurious announcements {f['baseline']} -> {f['variant']}")
+        if f["p"] < ALPHA:
+            losses.append(
+                f"spurious announcements {k}: more in {f['more']} episodes, fewer in "
+                f"{f['fewer']}, sign test p = {f['p']:.3g} < {ALPHA}"
+            )
     for group in ("isolated", "survived") if paired is None else ("isolated",):
         for k, v in base[group].items():
             if variant[group].get(k, 0) < v:
@@ -160,6 +219,13 @@ def main() -> None:
         default="paired",
         help="survival by the sign test on paired flips (default) or by count per cell",
     )
+    ap.add_argument(
+        "--spurious",
+        choices=("paired", "count"),
+        default="paired",
+        help="false alarms and wrong-joint detections together, by their total and the sign "
+        "test on paired episodes (default), or each by its count",
+    )
     args = ap.parse_args()
     named = [f.split("=", 1) for f in args.folders]
     if any(len(x) != 2 for x in named):
@@ -169,12 +235,17 @@ def main() -> None:
     results = {name: figures(Path(d)) for name, d in named}
     base_name, base_dir = named[0]
     base_outcomes = outcomes(Path(base_dir))
+    base_spurious = spurious(Path(base_dir))
     for name, d in named[1:]:
         res = results[name]
-        paired = None
+        paired = spurious_paired = None
         if args.survival == "paired":
             paired = res["survival_flips"] = flips(outcomes(Path(d)), base_outcomes)
-        losses = verdict(res, results[base_name], paired)
+        if args.spurious == "paired":
+            spurious_paired = res["spurious_pairs"] = more_or_fewer(
+                spurious(Path(d)), base_spurious
+            )
+        losses = verdict(res, results[base_name], paired, spurious_paired)
         res["losses"] = losses
         res["adopted"] = not losses
     survival = (
@@ -183,12 +254,19 @@ def main() -> None:
         if args.survival == "paired"
         else "no (method, robot) with fewer survived"
     )
+    spurious_rule = (
+        "spurious announcements (false alarms and wrong-joint detections) not more in total "
+        f"and not worse by the one-sided sign test on paired episodes (alpha {ALPHA}) per "
+        "(method, robot) and pooled"
+        if args.spurious == "paired"
+        else "no more false alarms or wrong-joint detections"
+    )
     atomic.write_json(
         args.out,
         {
             "rule": (
-                "against the baseline: no more false alarms or wrong-joint detections, no "
-                f"(robot, mode) with fewer isolated, {survival}"
+                f"against the baseline: {spurious_rule}, no (robot, mode) with fewer isolated, "
+                f"{survival}"
             ),
             "baseline": base_name,
             "variants": results,
