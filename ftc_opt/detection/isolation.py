@@ -204,7 +204,7 @@ class IsolationSettings:
     recovery_ticks: int = 10
     recovery_grace: float = 0.0
     restart_on_recovery: bool = False
-    restart_on_release: bool = True
+    restart_on_release: bool = False
     recovery_probation: int = 0
     absorb_false_detections: bool = False
     false_detection_hold: float = 0.0
