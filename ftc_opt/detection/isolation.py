@@ -89,8 +89,10 @@ at its baseline, the isolator's filter and the observer's own recursion alike
 (:meth:`~.observer.MomentumObserver.restart`, which the :class:`~.controller.ObservedController`
 calls for :attr:`FaultIsolator.restarts`): the torque the brake held, or the failed actuator did not
 deliver, would otherwise decay through the observer's lag (1/K_O) and be detected again as a new
-fault. With ``restart_on_release`` the same restart is made only where a joint announced locked
-moves again (a released brake): the brake's torque then ends at once, whereas a free or degraded
+fault. With ``restart_on_release`` (off by default: it lost free joints taken for locked, whose
+residual at the release was their evidence, docs/detection.md) the same restart is made only where
+a joint announced locked moves again (a released brake): the brake's torque then ends at once,
+whereas a free or degraded
 actuator announced healthy again may still be failed (a false recovery), and its residual is the
 evidence. A detection after a restart scans for its onset only from the restart on: the residual
 before it held what the restart dropped, which no fit of the commands explains. With
