@@ -10,6 +10,14 @@ are mixed with them.
 
     python experiments/host_digests.py --campaign standard --method hqp_gfs --n 4 \
         --out results/campaigns/standard/host_digests_hqp_gfs.json
+
+With ``--against FILE`` (an earlier output of this script, from another host) the new digests
+and scenario ids are compared with that file's ``here`` too: with OpenBLAS's kernels pinned
+(:mod:`ftc_opt._blas`) two hosts give the same bytes.
+
+    python experiments/host_digests.py --campaign standard --method hqp_gfs --n 8 \
+        --against results/campaigns/standard/host_digests_hqp_gfs.json \
+        --out results/campaigns/standard/host_digests_hqp_gfs_pinned.json
 """
 
 from __future__ import annotations
@@ -33,7 +41,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--method", default="hqp_gfs")
     ap.add_argument("--n", type=int, default=4, help="episodes per robot")
     ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--against", type=Path, help="an earlier output of this script")
     args = ap.parse_args(argv)
+    other: dict[tuple[str, int], dict[str, Any]] = {}
+    if args.against is not None:
+        earlier = json.loads(args.against.read_text())
+        other = {(r["robot"], int(r["index"])): r["here"] for r in earlier["episodes"]}
     folder = Path("results/campaigns") / args.campaign
     meta = json.loads((folder / "campaign.json").read_text())
     if meta.get("detection", "oracle") != "oracle":
@@ -63,6 +76,8 @@ def main(argv: list[str] | None = None) -> int:
                     },
                 }
             )
+            if (robot, int(old["index"])) in other:
+                rows[-1]["against"] = other[(robot, int(old["index"]))]
             print(rows[-1], flush=True)
     out = {
         "campaign": args.campaign,
@@ -78,6 +93,18 @@ def main(argv: list[str] | None = None) -> int:
         "episodes": rows,
         **provenance(),
     }
+    if args.against is not None:
+        both = [r for r in rows if "against" in r]
+        out["against"] = {
+            "file": str(args.against),
+            "host": earlier.get("host"),
+            "commit": earlier.get("commit"),
+            "compared": len(both),
+            "same_scenario": sum(
+                r["against"]["scenario_id"] == r["here"]["scenario_id"] for r in both
+            ),
+            "same_digest": sum(r["against"]["log_sha256"] == r["here"]["log_sha256"] for r in both),
+        }
     atomic.write_json(args.out, out)
     print(
         f"wrote {args.out}: {out['same_scenario']}/{len(rows)} scenarios and "

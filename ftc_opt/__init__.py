@@ -10,6 +10,9 @@ The application (experiments, campaigns, report, CLI) is :mod:`ftc_opt.app`, whi
 never imports.
 """
 
+# Before anything imports numpy: OpenBLAS's kernels pinned, so results do not depend on the CPU.
+from . import _blas as _blas  # isort: skip
+
 # Before anything imports mujoco: with an unknown MUJOCO_GL, only rendering fails.
 from . import _mujoco_gl as _gl  # noqa: F401  # isort: skip
 

@@ -29,6 +29,29 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine() or "unknown CPU"
 
 
+def blas_core() -> str | None:
+    """Name of the OpenBLAS kernels numpy uses in this process (e.g. ``"Haswell"``; pinned by
+    :mod:`ftc_opt._blas`), None when numpy's BLAS is not its bundled OpenBLAS."""
+    import ctypes
+    import glob
+
+    import numpy
+
+    libs = os.path.join(os.path.dirname(os.path.dirname(numpy.__file__)), "numpy.libs")
+    for path in sorted(glob.glob(os.path.join(libs, "*openblas*"))):
+        try:
+            lib = ctypes.CDLL(path)  # the copy numpy loaded: dlopen returns the same handle
+        except OSError:
+            continue
+        for symbol in ("scipy_openblas_get_corename64_", "scipy_openblas_get_corename"):
+            get = getattr(lib, symbol, None)
+            if get is not None:
+                get.restype = ctypes.c_char_p
+                name = get()
+                return name.decode().strip() if name else None
+    return None
+
+
 def _version(dist: str) -> str | None:
     try:
         return metadata.version(dist)
@@ -42,7 +65,8 @@ def machine_description() -> str:
     ``"Intel(R) Xeon(R) Processor, 2 cores, Linux-6.1 x86_64, Python 3.11.7, numpy 2.4.6, ..."``.
 
     The core count is the number of CPUs this process may run on (``os.sched_getaffinity``
-    where available), which is what bounds a benchmark.
+    where available), which is what bounds a benchmark. The last part names numpy's OpenBLAS
+    kernels (:func:`blas_core`): results are bit-identical between hosts only with the same ones.
     """
     try:
         cores = len(os.sched_getaffinity(0))
@@ -58,4 +82,7 @@ def machine_description() -> str:
         v = _version(dist)
         if v is not None:
             parts.append(f"{dist} {v}")
+    core = blas_core()
+    if core is not None:
+        parts.append(f"OpenBLAS {core}")
     return ", ".join(parts)

@@ -214,7 +214,8 @@ def _run_ray(
     started = False
     if not ray.is_initialized():
         env = {**THREAD_ENV}
-        for var in ("FTC_OPT_CACHE", "PYTHONPATH"):  # the driver's cache and code, if set
+        # the driver's cache, code and OpenBLAS kernels (ftc_opt._blas), if set
+        for var in ("FTC_OPT_CACHE", "PYTHONPATH", "OPENBLAS_CORETYPE"):
             if var in os.environ:
                 env[var] = os.environ[var]
         ray.init(
