@@ -9,6 +9,9 @@ This writes how many ids differ and the motion families and start postures of th
     python experiments/scenario_ids.py results/campaigns/standard \\
         results/campaigns/standard_observer_torque \\
         --out results/campaigns/standard_observer_torque/scenario_ids.json
+
+With ``--draw`` the distribution is also drawn here, and the file says how many of the drawn
+ids equal each folder's (``drawn_here``): which host's draws this one reproduces.
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("first", type=Path)
     ap.add_argument("second", type=Path)
     ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--draw", action="store_true", help="draw the scenarios here too")
     args = ap.parse_args(argv)
     (a, run_a), (b, run_b) = _meta(args.first), _meta(args.second)
 
@@ -64,6 +68,17 @@ def main(argv: list[str] | None = None) -> int:
         "by_motion_start": dict(sorted(families.items())),
         **provenance(),
     }
+    if args.draw:
+        from ftc_opt.campaign.distribution import load_distribution
+        from ftc_opt.campaign.sampling import sample_scenarios
+        from ftc_opt.machine import machine_description
+
+        here = [s.id for s in sample_scenarios(load_distribution(a["distribution"]["name"]))]
+        out["drawn_here"] = {
+            "machine": machine_description(),
+            "same_as_first": sum(x == y for x, y in zip(here, a["scenarios"], strict=True)),
+            "same_as_second": sum(x == y for x, y in zip(here, b["scenarios"], strict=True)),
+        }
     atomic.write_json(args.out, out)
     print(f"wrote {args.out}: {len(differ)} of {len(a['scenarios'])} scenario ids differ")
     return 0
