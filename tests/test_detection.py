@@ -9,7 +9,6 @@ import functools
 import itertools
 from collections.abc import Callable
 from dataclasses import replace
-from typing import Any
 
 import mujoco
 import numpy as np
@@ -572,9 +571,7 @@ def test_a_recovered_joint_restarts_its_residual_at_its_baseline() -> None:
     r = robot(ROBOT)
     k, dt = r.nq, 0.002
     for on in (True, False):
-        settings = IsolationSettings(
-            restart_on_recovery=on, recovery_probation=0, restart_on_release=False
-        )
+        settings = IsolationSettings(restart_on_recovery=on, recovery_probation=0)
         iso = FaultIsolator(r, settings, dt=dt)
         res = np.full(k, 0.3)  # a steady model-error residual: the baseline follows it
         for i in range(800):
@@ -912,20 +909,17 @@ def _synthetic_joint(
     ticks: int,
     lost: Callable[[int, float], float],
     speed: Callable[[int], float] = lambda i: 0.0,
-    keep: list[Any] | None = None,
 ) -> list[tuple[int, JointMode]]:
     """(tick, mode) decisions of an isolator fed one joint (humanoid_arm's shoulder yaw) moving
     at ``speed(i)`` rad/s, commanded 8 N m while announced healthy and the probe otherwise, whose
     unexplained torque over the period after tick i is ``lost(i, command)`` (N m): the residual
     is the observer's recursion on it, restarted where the isolator asks (as
-    :class:`ObservedController` has the observer do); the isolator is appended to ``keep``."""
+    :class:`ObservedController` has the observer do)."""
     from ftc_opt.detection import FaultIsolator
 
     r = robot(ROBOT)
     k, dt, j = r.nq, 0.002, 2
     iso = FaultIsolator(r, settings, dt=dt)
-    if keep is not None:
-        keep.append(iso)
     a = settings.observer_gain * dt
     q, qd = r.home.copy(), np.zeros(k)
     res, tau = np.zeros(k), np.zeros(k)
@@ -964,16 +958,14 @@ def test_a_still_joint_that_nothing_holds_is_not_taken_for_locked() -> None:
     assert _still_failure(2.0, blind)[-1] is JointMode.LOCKED
 
 
-def _brake_release(
-    dead: bool, settings: IsolationSettings, keep: list[Any] | None = None
-) -> list[tuple[int, JointMode]]:
+def _brake_release(dead: bool, settings: IsolationSettings) -> list[tuple[int, JointMode]]:
     """A joint braked still from tick 60 by a brake holding −6 N m, released at tick 150, after
     which it moves at 0.5 rad/s with its actuator back (``dead`` False) or still without it."""
 
     def lost(i: int, tau: float) -> float:
         return 0.0 if i < 60 else (-6.0 - tau if i < 150 else (-tau if dead else 0.0))
 
-    return _synthetic_joint(settings, 300, lost, lambda i: 0.5 if i >= 150 else 0.0, keep)
+    return _synthetic_joint(settings, 300, lost, lambda i: 0.5 if i >= 150 else 0.0)
 
 
 def test_a_recovery_on_probation_is_not_detected_again_and_a_false_one_is_found() -> None:
@@ -982,7 +974,7 @@ def test_a_recovery_on_probation_is_not_detected_again_and_a_false_one_is_found(
     restarted residual shows nothing, and the recovery stands. A brake released on a dead
     actuator: on probation the commands that do not act announce it free, without a new
     detection."""
-    off = replace(IsolationSettings(), restart_on_release=False)
+    off = IsolationSettings()
     assert off.recovery_probation == 0
     base = replace(off, recovery_probation=50)
     lock = [(66, JointMode.PENDING), (71, JointMode.LOCKED), (151, JointMode.HEALTHY)]
@@ -994,28 +986,6 @@ def test_a_recovery_on_probation_is_not_detected_again_and_a_false_one_is_found(
     assert dead[3][0] < 160
     late = _brake_release(True, off)
     assert late[3][1] is JointMode.PENDING and late[-1][1] is JointMode.FREE
-
-
-def test_a_released_brake_restarts_its_residual_only_where_it_was_locked() -> None:
-    """``restart_on_release``: a brake released on a working actuator leaves no detection
-    behind (without the rule the decaying residual of the torque it held is detected again); a
-    brake released on a dead actuator (a free joint taken for locked) is detected from the
-    commands that do not act, its onset scanned only from the restart, and announced free."""
-    off = replace(IsolationSettings(), restart_on_release=False)
-    on = replace(off, restart_on_release=True)
-    lock = [(66, JointMode.PENDING), (71, JointMode.LOCKED), (151, JointMode.HEALTHY)]
-    assert _brake_release(False, on) == lock
-    again = _brake_release(False, off)
-    assert again[:3] == lock and again[3][1] is JointMode.PENDING and again[3][0] < 160
-    kept: list[Any] = []
-    dead = _brake_release(True, on, kept)
-    assert dead[:3] == lock and dead[3][1] is JointMode.PENDING, dead
-    assert dead[3][0] <= 160 and dead[-1][1] is JointMode.FREE, dead
-    assert JointMode.LOCKED not in [m for _, m in dead[3:]], dead
-    # the onset of the new detection is not placed before the restart (tick 152: the
-    # release is announced at tick 151, the restarted residual is the next tick's), where the
-    # residual held the brake's torque that the restart dropped
-    assert kept[0]._onset[2] >= 152
 
 
 def _lasting_offset(settings: IsolationSettings) -> list[tuple[int, JointMode]]:

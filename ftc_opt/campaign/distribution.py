@@ -3,9 +3,9 @@
 A :class:`Scenario` is a frozen, JSON-serialisable record of everything an episode needs besides
 the controller: robot, start posture, hand motion, failure events, plant model error and sensor.
 Its ``id`` is a hash of its content, so two draws with the same bits have the same id. The bits
-of a motion's directions (norms, forward kinematics) can depend on the CPU's vectorised kernels:
-50 of the 320 `standard` scenarios drawn on an AMD EPYC have other ids than those drawn on an
-Intel Xeon, all of them ``straight``, ``circle`` or ``p2p`` motions
+of a motion's directions (norms) depend on OpenBLAS's kernels: with the CPU's own, 50 of the 320
+`standard` scenarios drawn on an AMD EPYC had other ids than those drawn on an Intel Xeon with
+AVX-512; with the kernels pinned (:mod:`ftc_opt._blas`) the Xeon draws the EPYC's ids
 (results/campaigns/standard_observer_torque/scenario_ids.json).
 
 How scenarios are drawn from it (seeds, the families of draws) is :mod:`.sampling`.

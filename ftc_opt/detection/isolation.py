@@ -89,14 +89,7 @@ at its baseline, the isolator's filter and the observer's own recursion alike
 (:meth:`~.observer.MomentumObserver.restart`, which the :class:`~.controller.ObservedController`
 calls for :attr:`FaultIsolator.restarts`): the torque the brake held, or the failed actuator did not
 deliver, would otherwise decay through the observer's lag (1/K_O) and be detected again as a new
-fault. With ``restart_on_release`` (off by default: it lost free joints taken for locked, whose
-residual at the release was their evidence, docs/detection.md) the same restart is made only where
-a joint announced locked moves again (a released brake): the brake's torque then ends at once,
-whereas a free or degraded
-actuator announced healthy again may still be failed (a false recovery), and its residual is the
-evidence. A detection after a restart scans for its onset only from the restart on: the residual
-before it held what the restart dropped, which no fit of the commands explains. With
-``recovery_probation`` > 0 (off by default) ticks the restart is made and the joint is
+fault. With ``recovery_probation`` > 0 (off by default) ticks the restart is made and the joint is
 on probation that long: a fit of the commands given since (:class:`~.fit.RecoveryWatch`), which act
 if the actuator is back, announces it free or degraded as soon as they excite it and ŝ says so,
 without a new detection, and ends when ŝ > ``healthy_scale``.
@@ -206,7 +199,6 @@ class IsolationSettings:
     recovery_ticks: int = 10
     recovery_grace: float = 0.0
     restart_on_recovery: bool = False
-    restart_on_release: bool = False
     recovery_probation: int = 0
     absorb_false_detections: bool = False
     false_detection_hold: float = 0.0
@@ -402,7 +394,6 @@ class FaultIsolator:
         self._announced_scale = np.ones(k)
         self._onset = np.zeros(k, dtype=int)  # tick k₀ at which the fault began
         self._grace_until = 0  # no detection before this tick (after a recovery)
-        self._restarted = np.zeros(k, dtype=int)  # first tick of the residual's restart
         self._raised_until = np.zeros(k, dtype=int)  # θ_j raised before it (false detection)
         self.actuation = JointSelection(k, ())
         self._t = 0.0
@@ -422,8 +413,6 @@ class FaultIsolator:
             JointMode.LOCKED,
             JointMode.DEGRADED,
         )
-        released = mode is JointMode.HEALTHY and self.modes[j] is JointMode.LOCKED
-        cfg = self.settings
         if recovered:
             self._grace_until = self._n + round(self.settings.recovery_grace / self.dt)
         self.modes[j] = mode
@@ -442,12 +431,11 @@ class FaultIsolator:
             restart = None
             if self.torque_sensing:  # the mismatch has no memory: neither has its filter
                 restart = self._r_hist[(self._n - 1) % self.settings.history, j]
-            elif (recovered and (cfg.restart_on_recovery or cfg.recovery_probation)) or (
-                released and cfg.restart_on_release
+            elif recovered and (
+                self.settings.restart_on_recovery or self.settings.recovery_probation
             ):
                 restart = self.baseline[j]  # the observer's residual restarts there too
                 self.restarts.append((j, float(restart)))
-                self._restarted[j] = self._n  # the next tick's residual is the restarted one
             ticks = self.settings.recovery_probation if recovered else watch
             if ticks:
                 self._watch[j] = RecoveryWatch(self._chain, ticks, float(self._min_exc[j]), self._n)
@@ -540,7 +528,7 @@ class FaultIsolator:
         announce the joint pending (handed to the controllers as free-swinging)."""
         s = self.settings
         n_h = s.history
-        depth = min(self._n, n_h, self._n - int(self._restarted[j]))  # not before a restart
+        depth = min(self._n, n_h)
         lo = s.onset_fraction * self.threshold[j]
         back = 0  # ticks of the excursion, counted back from now
         while back < depth - 1 and abs(self._e_hist[(self._n - 1 - back) % n_h, j]) > lo:
