@@ -16,6 +16,7 @@ machine instead of compiled C (``compiled`` section).
 
 from __future__ import annotations
 
+import ftc_opt  # noqa: F401  # isort: skip  (first: it pins OpenBLAS's kernels, ftc_opt._blas)
 import argparse
 import time
 from pathlib import Path

@@ -15,6 +15,7 @@ median, and the ratio of the medians (after / before).
 
 from __future__ import annotations
 
+import ftc_opt  # noqa: F401  # isort: skip  (first: it pins OpenBLAS's kernels, ftc_opt._blas)
 import argparse
 import json
 import os

@@ -20,6 +20,7 @@ comanplus_arm's ``table1`` (its other experiments start at the natural posture, 
 
 from __future__ import annotations
 
+import ftc_opt  # noqa: F401  # isort: skip  (first: it pins OpenBLAS's kernels, ftc_opt._blas)
 import argparse
 import sys
 from typing import Any

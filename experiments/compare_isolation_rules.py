@@ -9,10 +9,10 @@ torque sensors at the commit that holds the variant's code,
 and this script reads each campaign folder's committed ``episodes.jsonl`` (the detection figures
 are rebuilt from its lines: :func:`~ftc_opt.app.campaign.detection.record_from_line`).
 
-The rule: a variant is adopted when, against the baseline (the first folder), it has no more
-false alarms and no more detections of a healthy joint during another's failure, no (robot,
-mode) with fewer failures isolated (right joint, right mode, at the end of the failure's window),
-and survival that is not worse. The same rule, with survival judged by count, chose
+The rule: a variant is adopted when, against the baseline (the first folder), its false alarms
+and detections of a healthy joint during another's failure are not worse (below), no (robot,
+mode) has fewer failures isolated (right joint, right mode, at the end of the failure's window),
+and survival is not worse (below). The same rule, with everything judged by count, chose
 ``unheld_ticks`` (``experiments/tune_isolation_torque.py``).
 
 Survival has two forms (``--survival``):
@@ -39,9 +39,9 @@ False alarms and wrong-joint detections have two forms too (``--spurious``):
   counted together as *spurious announcements* per episode. Pairing the episodes as above, L
   have more of them with the variant and W fewer; they are worse when the total over all
   episodes is larger, or when the one-sided sign test P(X ≥ L) < α rejects "more or fewer is as
-  likely either way" in one (method, robot) or pooled. One healthy joint cycling through false
-  detections, phase-shifted by a change elsewhere, decides a count of a few; it does not decide
-  the test.
+  likely either way" in one (method, robot) or pooled. The total is still a strict count, but
+  of both kinds over every episode: one wrong-joint detection more in one episode is offset by
+  false alarms fewer in another, which the two separate counts did not allow.
 
     python experiments/compare_isolation_rules.py --out FILE BASELINE=DIR VARIANT=DIR ...
 
@@ -95,7 +95,8 @@ def figures(folder: Path) -> dict[str, Any]:
 
 
 ALPHA = 0.05
-"""Level of the one-sided sign test of the ``paired`` survival rule."""
+"""Level of the one-sided sign tests of the ``paired`` survival and spurious-announcement
+rules."""
 
 
 def sign_test(losses: int, wins: int) -> float:
@@ -124,8 +125,11 @@ def spurious(folder: Path) -> dict[tuple[str, str, str], int]:
     out = {}
     for x in (folder / "episodes.jsonl").read_text().splitlines():
         line = json.loads(x)
+        key = (line["method"], line["robot"], line["scenario_id"])
+        if key in out:
+            raise SystemExit(f"{folder}: episode {key} appears twice")
         f, w, _ = false_alarms(record_from_line(line))
-        out[(line["method"], line["robot"], line["scenario_id"])] = f + w
+        out[key] = f + w
     return out
 
 

@@ -8,7 +8,7 @@ floating-point bits can depend on the host), digest and survival, with both host
 descriptions, so that a new machine can be checked against committed results before its runs
 are mixed with them.
 
-    python experiments/host_digests.py --campaign standard --method hqp_gfs --n 4 \
+    python experiments/host_digests.py --campaign standard --method hqp_gfs --n 8 \
         --out results/campaigns/standard/host_digests_hqp_gfs.json
 
 With ``--against FILE`` (an earlier output of this script, from another host) the new digests
@@ -46,6 +46,11 @@ def main(argv: list[str] | None = None) -> int:
     other: dict[tuple[str, int], dict[str, Any]] = {}
     if args.against is not None:
         earlier = json.loads(args.against.read_text())
+        if (earlier.get("campaign"), earlier.get("method")) != (args.campaign, args.method):
+            raise SystemExit(
+                f"{args.against} reran {earlier.get('campaign')}/{earlier.get('method')}, not "
+                f"{args.campaign}/{args.method}"
+            )
         other = {(r["robot"], int(r["index"])): r["here"] for r in earlier["episodes"]}
     folder = Path("results/campaigns") / args.campaign
     meta = json.loads((folder / "campaign.json").read_text())

@@ -29,6 +29,7 @@ Every 𝓕 reported is the static index at the end posture (q̇ = 0, ẍ* = 0), 
 
 from __future__ import annotations
 
+import ftc_opt  # noqa: F401  # isort: skip  (first: it pins OpenBLAS's kernels, ftc_opt._blas)
 import argparse
 import json
 import time

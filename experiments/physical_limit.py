@@ -34,6 +34,7 @@ Writes ``experiments.json`` (or ``experiments_backdrive_<LEVEL>.json``) and
 
 from __future__ import annotations
 
+import ftc_opt  # noqa: F401  # isort: skip  (first: it pins OpenBLAS's kernels, ftc_opt._blas)
 import argparse
 import dataclasses
 import json

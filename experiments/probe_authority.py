@@ -10,6 +10,7 @@ robot's home posture, at rest.
 
 from __future__ import annotations
 
+import ftc_opt  # noqa: F401  # isort: skip  (first: it pins OpenBLAS's kernels, ftc_opt._blas)
 import argparse
 from pathlib import Path
 

@@ -73,7 +73,10 @@ def main(argv: list[str] | None = None) -> int:
         from ftc_opt.campaign.sampling import sample_scenarios
         from ftc_opt.machine import machine_description
 
-        here = [s.id for s in sample_scenarios(load_distribution(a["distribution"]["name"]))]
+        dist = load_distribution(a["distribution"]["name"])
+        if drawn({"distribution": dist.to_dict()}) != drawn(a):
+            raise SystemExit("the folders' distribution is not the preset of that name now")
+        here = [s.id for s in sample_scenarios(dist)]
         out["drawn_here"] = {
             "machine": machine_description(),
             "same_as_first": sum(x == y for x, y in zip(here, a["scenarios"], strict=True)),

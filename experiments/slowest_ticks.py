@@ -14,6 +14,7 @@ Writes ``results/campaigns/<campaign>/slowest_ticks_<method>.json``.
 
 from __future__ import annotations
 
+import ftc_opt  # noqa: F401  # isort: skip  (first: it pins OpenBLAS's kernels, ftc_opt._blas)
 import argparse
 import json
 from pathlib import Path

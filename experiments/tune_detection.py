@@ -12,6 +12,7 @@ as the detector needs three ticks in a row), and the largest e / θ under the de
 
 from __future__ import annotations
 
+import ftc_opt  # noqa: F401  # isort: skip  (first: it pins OpenBLAS's kernels, ftc_opt._blas)
 import argparse
 import dataclasses
 from pathlib import Path

@@ -17,6 +17,7 @@ survived count, halts by (cause, failure mode) and the median and slowest MPC ti
 
 from __future__ import annotations
 
+import ftc_opt  # noqa: F401  # isort: skip  (first: it pins OpenBLAS's kernels, ftc_opt._blas)
 from collections import Counter
 from typing import Any
 

@@ -10,6 +10,7 @@ GFS residual ẍ_f for anticipated q2, q4 and (q2, q4) (symbolic vs the paper's 
 
 from __future__ import annotations
 
+import ftc_opt  # noqa: F401  # isort: skip  (first: it pins OpenBLAS's kernels, ftc_opt._blas)
 import json
 from pathlib import Path
 

@@ -29,21 +29,35 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine() or "unknown CPU"
 
 
+_OPENBLAS_CORENAME = (
+    "scipy_openblas_get_corename64_",  # numpy ≥ 2 wheels (scipy-openblas, 64-bit integers)
+    "scipy_openblas_get_corename",
+    "openblas_get_corename64_",  # numpy 1.26 wheels
+    "openblas_get_corename",
+)
+
+
 def blas_core() -> str | None:
     """Name of the OpenBLAS kernels numpy uses in this process (e.g. ``"Haswell"``; pinned by
-    :mod:`ftc_opt._blas`), None when numpy's BLAS is not its bundled OpenBLAS."""
+    :mod:`ftc_opt._blas`), read from the OpenBLAS that numpy's wheel bundles and has loaded;
+    None when there is none (a numpy built against another BLAS, or against a system OpenBLAS,
+    whose kernels :mod:`ftc_opt._blas` may still have pinned)."""
     import ctypes
     import glob
 
     import numpy
 
-    libs = os.path.join(os.path.dirname(os.path.dirname(numpy.__file__)), "numpy.libs")
-    for path in sorted(glob.glob(os.path.join(libs, "*openblas*"))):
+    root = os.path.dirname(numpy.__file__)
+    found = [os.path.join(os.path.dirname(root), "numpy.libs"), os.path.join(root, ".dylibs")]
+    no_load = getattr(os, "RTLD_NOLOAD", None)  # only a copy already loaded, never a new one
+    if no_load is None:
+        return None
+    for path in sorted(p for d in found for p in glob.glob(os.path.join(d, "*openblas*"))):
         try:
-            lib = ctypes.CDLL(path)  # the copy numpy loaded: dlopen returns the same handle
+            lib = ctypes.CDLL(path, mode=no_load)
         except OSError:
             continue
-        for symbol in ("scipy_openblas_get_corename64_", "scipy_openblas_get_corename"):
+        for symbol in _OPENBLAS_CORENAME:
             get = getattr(lib, symbol, None)
             if get is not None:
                 get.restype = ctypes.c_char_p

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import os
 import platform
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -115,29 +117,76 @@ CORE = "from ftc_opt.machine import blas_core, machine_description; print(blas_c
 """Prints the OpenBLAS kernels in use (ftc_opt imported first: they are pinned)."""
 
 
+def test_pin_openblas_sets_the_kernels_only_where_they_run_and_numpy_is_not_loaded(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The branches of the pin: a capable x86-64 CPU with numpy not loaded gets Haswell; a
+    user's value is kept; another architecture, a CPU without AVX2 or FMA, and numpy already
+    loaded (a warning) get nothing."""
+    import ftc_opt._blas as blas
+
+    monkeypatch.delenv("OPENBLAS_CORETYPE", raising=False)
+    monkeypatch.setattr(blas.platform, "machine", lambda: "x86_64")
+    monkeypatch.setattr(blas, "cpu_flags", lambda: frozenset({"sse2", "avx2", "fma"}))
+    assert blas.pin_openblas(numpy_loaded=False) == blas.PINNED_CORE == "Haswell"
+    assert os.environ["OPENBLAS_CORETYPE"] == "Haswell"
+    monkeypatch.setenv("OPENBLAS_CORETYPE", "Nehalem")
+    assert blas.pin_openblas(numpy_loaded=False) == "Nehalem"  # the user's choice
+    monkeypatch.delenv("OPENBLAS_CORETYPE")
+    with pytest.warns(RuntimeWarning, match="numpy was imported before ftc_opt"):
+        assert blas.pin_openblas(numpy_loaded=True) is None
+    assert "OPENBLAS_CORETYPE" not in os.environ  # children would run other kernels
+    monkeypatch.setattr(blas, "cpu_flags", lambda: frozenset({"sse2", "avx"}))
+    assert blas.pin_openblas(numpy_loaded=False) is None
+    monkeypatch.setattr(blas.platform, "machine", lambda: "aarch64")
+    monkeypatch.setattr(blas, "cpu_flags", lambda: frozenset({"avx2", "fma"}))
+    assert blas.pin_openblas(numpy_loaded=False) is None
+    assert "OPENBLAS_CORETYPE" not in os.environ
+
+
+def _in_fresh_python(code: str, **env: str | None) -> str:
+    """stdout of ``code`` in a new interpreter, with ``env`` set (None: removed)."""
+    environ = {**os.environ}
+    for key, value in env.items():
+        if value is None:
+            environ.pop(key, None)
+        else:
+            environ[key] = value
+    out = subprocess.run(
+        [sys.executable, "-W", "ignore", "-c", code],
+        capture_output=True,
+        text=True,
+        env=environ,
+        check=True,
+    )
+    return out.stdout.strip()
+
+
+CORE = "from ftc_opt.machine import blas_core; print(blas_core())"
+"""Prints the OpenBLAS kernels in use (ftc_opt imported first: they are pinned)."""
+
+
 @pytest.mark.skipif(blas_core() is None, reason="numpy's BLAS is not its bundled OpenBLAS")
-def test_openblas_kernels_are_pinned_unless_the_user_chose() -> None:
-    """Imported first, ftc_opt pins OpenBLAS's kernels (the CPU's own are read by OpenBLAS
-    itself, in a process that never imports ftc_opt); a user's OPENBLAS_CORETYPE is kept; with
-    numpy loaded first the CPU's own stay, and the machine description names what is in use."""
+def test_openblas_kernels_are_pinned_in_a_new_process() -> None:
+    """In new interpreters: imported first, ftc_opt pins the kernels (on a CPU that runs them);
+    a user's OPENBLAS_CORETYPE is kept; with numpy loaded first the CPU's own stay (as OpenBLAS
+    chooses them in a process that never imports ftc_opt) and the variable is not set for the
+    children; the machine description names the kernels in use."""
     from ftc_opt._blas import PINNED_CORE, X86_64, cpu_flags
 
     native = _in_fresh_python(
-        "import ctypes, glob, os, numpy\n"
-        "libs = os.path.join(os.path.dirname(os.path.dirname(numpy.__file__)), 'numpy.libs')\n"
-        "lib = ctypes.CDLL(sorted(glob.glob(os.path.join(libs, '*openblas*')))[0])\n"
-        "get = lib.scipy_openblas_get_corename64_\n"
-        "get.restype = ctypes.c_char_p\n"
-        "print(get().decode())",
+        "import numpy, os\n"
+        "from ftc_opt.machine import blas_core\n"
+        "print(blas_core(), os.environ.get('OPENBLAS_CORETYPE'))",
         OPENBLAS_CORETYPE=None,
-    )
+    ).split()
+    assert native[1] == "None"  # numpy first: nothing set for child processes
     capable = platform.machine() in X86_64 and {"avx2", "fma"} <= cpu_flags()
-    assert _in_fresh_python(CORE, OPENBLAS_CORETYPE=None) == (PINNED_CORE if capable else native)
+    pinned = PINNED_CORE if capable else native[0]
+    assert _in_fresh_python(CORE, OPENBLAS_CORETYPE=None) == pinned
     if platform.machine() in X86_64:  # any x86-64 CPU runs the SSE4.2 kernels
         assert _in_fresh_python(CORE, OPENBLAS_CORETYPE="Nehalem") == "Nehalem"
-    late = "import numpy\n" + CORE
-    assert _in_fresh_python(late, OPENBLAS_CORETYPE=None) == native
     described = _in_fresh_python(
         "import ftc_opt.machine as m; print(m.machine_description())", OPENBLAS_CORETYPE=None
     )
-    assert described.endswith(f", OpenBLAS {PINNED_CORE if capable else native}")
+    assert described.endswith(f", OpenBLAS {pinned}")
