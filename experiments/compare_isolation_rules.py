@@ -107,27 +107,28 @@ def sign_test(losses: int, wins: int) -> float:
     return sum(math.comb(n, i) for i in range(losses, n + 1)) / 2**n
 
 
-def outcomes(folder: Path) -> dict[tuple[str, str, str], bool]:
-    """Survival of every episode of a campaign folder by (method, robot, scenario id)."""
+def episodes(folder: Path) -> dict[tuple[str, str, str], dict[str, Any]]:
+    """The episode lines of a campaign folder by (method, robot, scenario id), each once."""
     out = {}
     for x in (folder / "episodes.jsonl").read_text().splitlines():
         line = json.loads(x)
         key = (line["method"], line["robot"], line["scenario_id"])
         if key in out:
             raise SystemExit(f"{folder}: episode {key} appears twice")
-        out[key] = bool(line["survived"])
+        out[key] = line
     return out
+
+
+def outcomes(folder: Path) -> dict[tuple[str, str, str], bool]:
+    """Survival of every episode of a campaign folder by (method, robot, scenario id)."""
+    return {key: bool(line["survived"]) for key, line in episodes(folder).items()}
 
 
 def spurious(folder: Path) -> dict[tuple[str, str, str], int]:
     """False alarms plus wrong-joint detections of every episode of a campaign folder, by
     (method, robot, scenario id)."""
     out = {}
-    for x in (folder / "episodes.jsonl").read_text().splitlines():
-        line = json.loads(x)
-        key = (line["method"], line["robot"], line["scenario_id"])
-        if key in out:
-            raise SystemExit(f"{folder}: episode {key} appears twice")
+    for key, line in episodes(folder).items():
         f, w, _ = false_alarms(record_from_line(line))
         out[key] = f + w
     return out

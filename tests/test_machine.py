@@ -96,27 +96,6 @@ def test_machine_description_names_cores_and_python() -> None:
     assert "cores" in text and "Python" in text
 
 
-def _in_fresh_python(code: str, **env: str | None) -> str:
-    """stdout of ``code`` in a new interpreter, with ``env`` set (None: removed)."""
-    import os
-    import sys
-
-    environ = {**os.environ}
-    for key, value in env.items():
-        if value is None:
-            environ.pop(key, None)
-        else:
-            environ[key] = value
-    out = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, env=environ, check=True
-    )
-    return out.stdout.strip()
-
-
-CORE = "from ftc_opt.machine import blas_core, machine_description; print(blas_core())"
-"""Prints the OpenBLAS kernels in use (ftc_opt imported first: they are pinned)."""
-
-
 def test_pin_openblas_sets_the_kernels_only_where_they_run_and_numpy_is_not_loaded(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
