@@ -38,6 +38,26 @@ def test_state_rejects_bad_shapes_and_non_finite() -> None:
         st.update(np.full(7, np.nan), np.zeros(7))
     with pytest.raises(NonFiniteError):
         st.update(np.zeros(7), np.array([0, 0, np.inf, 0, 0, 0, 0]))
+    with pytest.raises(NonFiniteError):  # +inf and −inf: a NaN sum
+        st.update(np.zeros(7), np.array([np.inf, -np.inf, 0, 0, 0, 0, 0]))
+
+
+def test_finite_values_whose_sum_overflows_are_accepted() -> None:
+    """The finiteness test sums first: a sum that overflows must not reject finite values."""
+    from ftc_opt._validate import as_vector
+    from ftc_opt.control.hqp.solver import joint_command
+
+    v = as_vector([1e308, 1e308, -1.0], 3, "v")
+    assert np.isinf(v.sum()) and np.array_equal(v, [1e308, 1e308, -1.0])
+    st = RobotState(robot("panda"))
+    st.update(np.zeros(7), np.zeros(7))
+    tau_lim = np.full(7, 5.0)
+    # τ = A q̈ + h, clipped elementwise as np.clip would
+    qdd = np.array([1e3, -1e3, 0.5, -0.5, 0.0, 2e2, -2e2])
+    _, tau = joint_command(st, qdd, JointSelection(7, (4,)), tau_lim)
+    want = np.clip(st.A @ qdd + st.h, -tau_lim, tau_lim)
+    want[4] = 0.0
+    assert np.array_equal(tau, want)
 
 
 def test_index_rejects_bad_selection_and_names() -> None:

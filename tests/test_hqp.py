@@ -1080,6 +1080,24 @@ def test_tick_bench_gives_every_variant_the_whole_path_in_turns() -> None:
         e = entry[key]
         assert e["n"] == 60 and e["levels"] == levels and e["success_rate"] == 1.0
         assert 0.0 < e["median_us"] <= e["p99_us"]
+        assert 0.0 < e["cpu_median_us"] <= e["cpu_p99_us"]
+    import gc
+
+    assert gc.isenabled()  # paused only while timing
     for bad in ({"rounds": 0}, {"rounds": True}, {"n": 40}):
         with pytest.raises(ShapeError):
             bench_hqp_tick(robots=("panda",), backends=("proxsuite",), **bad)  # type: ignore[arg-type]
+
+
+def test_bench_table_shows_cpu_columns_only_for_files_that_have_them() -> None:
+    from ftc_opt.app.report import bench_table
+
+    wall = {"median_us": 10.0, "p99_us": 30.0, "n": 5}
+    tick = {**wall, "cpu_median_us": 9.0, "cpu_p99_us": 20.0}
+    old = bench_table({"machine": "m", "panda": {"proxsuite": wall}}, "hqp_tick")
+    assert "CPU" not in old and "| panda | proxsuite | 10.0 µs | 30.0 µs |" in old
+    new = bench_table(
+        {"machine": "m", "panda": {"proxsuite": tick, "components": {"terms": wall}}}, "hqp_tick"
+    )
+    assert "| panda | proxsuite | 10.0 µs | 30.0 µs | 9.0 µs | 20.0 µs |" in new
+    assert "| panda | component: terms | 10.0 µs | 30.0 µs | – | – |" in new

@@ -8,10 +8,12 @@ MPC solver benchmark, writes ``results/bench/solvers.json`` and refreshes ``docs
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import itertools
 import json
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -26,16 +28,33 @@ from ..model.robot import load_robot
 from ..model.state import RobotState
 
 
+@contextlib.contextmanager
+def _gc_paused() -> Iterator[None]:
+    """Python's cyclic garbage collector off (collected once before), as in the episode runner
+    (``run_episode(pause_gc=True)``) and a real-time loop: otherwise a collection of the whole
+    heap lands inside some timed call."""
+    was = gc.isenabled()
+    gc.collect()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
+
+
 def time_calls(fun: Callable[[], object], n: int = 2000, warmup: int = 200) -> dict[str, float]:
-    """Time ``n`` calls one by one; return median, p90, p99 and mean in microseconds."""
+    """Time ``n`` calls one by one (wall time, the garbage collector paused); return median,
+    p90, p99 and mean in microseconds."""
     for _ in range(warmup):
         fun()
     samples = np.empty(n)
     clock = time.perf_counter_ns
-    for i in range(n):
-        t0 = clock()
-        fun()
-        samples[i] = clock() - t0
+    with _gc_paused():
+        for i in range(n):
+            t0 = clock()
+            fun()
+            samples[i] = clock() - t0
     return {**percentiles(samples / 1e3), "mean_us": float(samples.mean() / 1e3)}
 
 
@@ -104,7 +123,10 @@ def bench_hqp_tick(
     The variants take turns: the path is cut into ``rounds`` parts, and every variant runs one
     part before any runs the next (each keeping its own controller and warm starts along the
     whole path), so that a slow spell of the host falls on all of them rather than on one; the
-    first 50 ticks of each variant are left out."""
+    first 50 ticks of each variant are left out. The garbage collector is paused, as in the
+    episode runner. Each entry has the wall time's percentiles (``median_us``, ``p90_us``,
+    ``p99_us``) and the thread CPU time's median and p99 (``cpu_median_us``, ``cpu_p99_us``:
+    what the host gave other processes during a tick is not in them)."""
     if isinstance(rounds, bool) or not isinstance(rounds, int) or rounds < 1:
         raise ShapeError(f"rounds must be an int ≥ 1, got {rounds!r}")
     if isinstance(n, bool) or not isinstance(n, int) or n < max(51, rounds):
@@ -132,27 +154,34 @@ def bench_hqp_tick(
             ctrls[key] = gfs_hqp(robot, [1], settings, backend=backend, gfs_index=index)
             ctrls[key].reset(robot.home)
         samples = {key: np.empty(len(states)) for key in ctrls}
+        cpu_us = {key: np.empty(len(states)) for key in ctrls}
         qp_us = {key: np.empty(len(states)) for key in ctrls}
         found = dict.fromkeys(ctrls, 0)
         iters: dict[str, list[int]] = {key: [] for key in ctrls}
-        clock = time.perf_counter_ns
+        clock, cpu = time.perf_counter_ns, time.thread_time_ns
         cuts = np.linspace(0, len(states), rounds + 1).astype(int)
-        for lo, hi in itertools.pairwise(cuts):
-            for key, ctrl in ctrls.items():
-                for i in range(lo, hi):
-                    q, qd = states[i]
-                    t0 = clock()
-                    st.update(q, qd)
-                    ctrl.compute(st, ref, full, 0.0)
-                    samples[key][i] = (clock() - t0) / 1e3
-                    res = ctrl.last_result
-                    assert res is not None
-                    found[key] += res.found
-                    iters[key].append(sum(lv.iterations for lv in res.levels))
-                    qp_us[key][i] = sum(lv.solve_us for lv in res.levels)
+        with _gc_paused():
+            for lo, hi in itertools.pairwise(cuts):
+                for key, ctrl in ctrls.items():
+                    for i in range(lo, hi):
+                        q, qd = states[i]
+                        c0, t0 = cpu(), clock()
+                        st.update(q, qd)
+                        ctrl.compute(st, ref, full, 0.0)
+                        t1, c1 = clock(), cpu()
+                        samples[key][i] = (t1 - t0) / 1e3
+                        cpu_us[key][i] = (c1 - c0) / 1e3
+                        res = ctrl.last_result
+                        assert res is not None
+                        found[key] += res.found
+                        iters[key].append(sum(lv.iterations for lv in res.levels))
+                        qp_us[key][i] = sum(lv.solve_us for lv in res.levels)
         for key, ctrl in ctrls.items():
+            cpu_stats = percentiles(cpu_us[key][50:])
             entry[key] = {
                 **percentiles(samples[key][50:]),
+                "cpu_median_us": cpu_stats["median_us"],
+                "cpu_p99_us": cpu_stats["p99_us"],
                 "qp_solves_median_us": float(np.median(qp_us[key][50:])),
                 "levels": len(ctrl.last_result.levels) if ctrl.last_result else 0,
                 "success_rate": found[key] / len(states),

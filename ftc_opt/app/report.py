@@ -221,25 +221,37 @@ def render_block(key: str, out_dir: Path) -> str:
 
 
 def bench_table(data: dict[str, Any], name: str) -> str:
-    """Markdown table of a benchmark file (median / p99 per entry)."""
-    lines = [f"Machine: {data.get('machine', '?')}", ""]
-    lines += ["| robot | entry | median | p99 |", "|---|---|---|---|"]
+    """Markdown table of a benchmark file (median / p99 per entry; wall time, and the thread CPU
+    time where the file has it)."""
+    rows: list[tuple[str, str, dict[str, Any]]] = []
     for robot, entries in data.items():
         if robot == "machine" or not isinstance(entries, dict):
             continue
         flat = dict(entries)
         flat.update({f"component: {k}": v for k, v in entries.get("components", {}).items()})
-        for key, e in flat.items():
-            if isinstance(e, dict) and "median_us" in e:
-                extra = ""
-                if "qp_solves_median_us" in e:
-                    extra = (
-                        f" (QP solves {e['qp_solves_median_us']:.0f} µs over {e['levels']} "
-                        f"levels, success {e['success_rate']:.3f})"
-                    )
-                lines.append(
-                    f"| {robot} | {key}{extra} | {e['median_us']:.1f} µs | {e['p99_us']:.1f} µs |"
-                )
+        rows += [(robot, k, e) for k, e in flat.items() if isinstance(e, dict) and "median_us" in e]
+    cpu = any("cpu_median_us" in e for _, _, e in rows)
+    lines = [f"Machine: {data.get('machine', '?')}", ""]
+    if cpu:
+        lines += [
+            "| robot | entry | median | p99 | CPU median | CPU p99 |",
+            "|---|---|---|---|---|---|",
+        ]
+    else:
+        lines += ["| robot | entry | median | p99 |", "|---|---|---|---|"]
+    for robot, key, e in rows:
+        extra = ""
+        if "qp_solves_median_us" in e:
+            extra = (
+                f" (QP solves {e['qp_solves_median_us']:.0f} µs over {e['levels']} "
+                f"levels, success {e['success_rate']:.3f})"
+            )
+        line = f"| {robot} | {key}{extra} | {e['median_us']:.1f} µs | {e['p99_us']:.1f} µs |"
+        if cpu:
+            line += "".join(
+                f" {e[c]:.1f} µs |" if c in e else " – |" for c in ("cpu_median_us", "cpu_p99_us")
+            )
+        lines.append(line)
     return "\n".join(lines) + "\n"
 
 

@@ -49,9 +49,8 @@ class RobotState:
         self.tau_measured: NDArray[np.float64] | None = None
         """Joint torques measured by torque sensors at this tick (N m), set by whoever feeds
         the state (the episode runner, when its sensor measures torque); None without them."""
-        iu = np.triu_indices(k, 1)
-        self._upper = iu  # Pinocchio fills the upper triangle of M and M⁻¹
-        self._lower = (iu[1], iu[0])
+        # Pinocchio fills the upper triangle of M and M⁻¹: the strict lower one is copied from it
+        self._lower = np.tril(np.ones((k, k), dtype=bool), -1)
 
     def update(self, q: ArrayLike, qd: ArrayLike) -> RobotState:
         """Recompute every term at (q, q̇); raises ShapeError / NonFiniteError on bad input."""
@@ -63,7 +62,7 @@ class RobotState:
         pin.crba(m, d, q_)
         A = d.M
         self.A[:] = A
-        self.A[self._lower] = A[self._upper]
+        np.copyto(self.A, A.T, where=self._lower)
         self.h[:] = pin.nonLinearEffects(m, d, q_, qd_)
         self.g[:] = pin.computeGeneralizedGravity(m, d, q_)
         np.subtract(self.h, self.g, out=self.b)
@@ -84,6 +83,6 @@ class RobotState:
         if not self._A_inv_valid:
             Minv = pin.computeMinverse(self._model, self._data, self.q)
             self._A_inv[:] = Minv
-            self._A_inv[self._lower] = Minv[self._upper]
+            np.copyto(self._A_inv, Minv.T, where=self._lower)
             self._A_inv_valid = True
         return self._A_inv

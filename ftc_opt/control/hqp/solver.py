@@ -65,11 +65,12 @@ from .problems import (
 from .tasks import GfsTask, Task, TaskTerms, TickContext
 
 Array = NDArray[np.float64]
+_sum = np.add.reduce  # ndarray.sum without its Python-level wrapper (the same reduction)
 
 
 def _box_has_nan(lb: Array, ub: Array) -> bool:
     """True when the box holds a NaN (it may hold ±inf)."""
-    return math.isnan(float(lb.sum())) or math.isnan(float(ub.sum()))
+    return math.isnan(float(_sum(lb))) or math.isnan(float(_sum(ub)))
 
 
 def _finite(p: QpProblem) -> bool:
@@ -102,7 +103,10 @@ def joint_command(
     if not math.isfinite(float(tau.sum())):  # only with a non-finite state (SAFE_TORQUE)
         tau[~np.isfinite(tau)] = 0.0
     tau[actuation.index.failed] = 0.0
-    np.clip(tau, -tau_lim, tau_lim, out=tau)
+    # clip(τ, −τ_lim, τ_lim) as min(max(τ, −τ_lim), τ_lim): np.clip's own overhead is several
+    # times that of the two ufuncs on a k-vector
+    np.maximum(tau, np.negative(tau_lim), out=tau)
+    np.minimum(tau, tau_lim, out=tau)
     if actuation.scale:
         tau[U] /= actuation.torque_scale[U]
     return qdd, tau
@@ -368,7 +372,7 @@ class HierarchicalQP(Controller):
         if demand_row >= 0:
             self.demand.apply(prob, demand_row, ctx.state)
         # a NaN reference or state: no solver is asked (bounded tick)
-        if not math.isfinite(float(buf.sum())) or _box_has_nan(lb, ub):
+        if not math.isfinite(float(_sum(buf))) or _box_has_nan(lb, ub):
             return prob, QpSolution(False, "not finite", np.zeros(self.k), code=QpStatus.NOT_FINITE)
         if self._remaining <= 0:
             return prob, QpSolution(False, "budget spent", np.zeros(self.k), code=QpStatus.MAX_ITER)

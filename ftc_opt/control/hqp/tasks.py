@@ -127,13 +127,22 @@ class GfsTask(Task):
         W = index.W
         self._W_half = None if np.array_equal(W, np.eye(3)) else _sqrt_psd(W)
         self._w = np.ones(index.k)
+        m, k = index.residual_size, index.k
+        # buffers of terms(), column-major like the Jacobians they are made of (the layout picks
+        # the BLAS kernels of the level's Hessian, and so the bits of the result)
+        self._G, self._G2 = np.zeros((m, k), order="F"), np.zeros((m, k), order="F")
+        self._c, self._c2, self._r_mu = np.zeros(m), np.zeros(m), np.zeros(k)
 
     def terms(self, ctx: TickContext) -> TaskTerms:
         st = ctx.state
         r, Dq, Dqd, _ = self.index.residual_and_jacobians(st.q, st.qd, ctx.xdd_star)
         T = self.preview_time
-        G = 0.5 * T * T * Dq + T * Dqd
-        c = -(self.reduction * r + T * (Dq @ st.qd))
+        G, c = self._G, self._c
+        np.multiply(0.5 * T * T, Dq, out=G)  # G = ½ T² D_q + T D_q̇
+        G += np.multiply(T, Dqd, out=self._G2)
+        np.multiply(self.reduction, r, out=c)  # c = −(α r + T D_q q̇)
+        c += np.multiply(T, np.matmul(Dq, st.qd, out=self._c2), out=self._c2)
+        np.negative(c, out=c)
         if self._W_half is not None:
             G, c = self._W_half.T @ G, self._W_half.T @ c
         mu = self.levenberg * max(float(np.vdot(G, G)), 1e-12)
@@ -142,7 +151,8 @@ class GfsTask(Task):
             w = self._w
             w[:] = 1.0
             w[list(ctx.actuation.free)] = np.sqrt(1.0 + self.passive_weight)
-        return TaskTerms(G, c, mu=mu, r=-self.damping * st.qd, mu_weights=w)
+        np.multiply(-self.damping, st.qd, out=self._r_mu)
+        return TaskTerms(G, c, mu=mu, r=self._r_mu, mu_weights=w)
 
 
 class JointDampingTask(Task):
