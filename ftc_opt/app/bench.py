@@ -203,9 +203,10 @@ def bench_detection(
 ) -> dict[str, Any]:
     """What failure detection adds to a tick: the ``hqp_gfs`` tick alone and wrapped in an
     :class:`~ftc_opt.detection.ObservedController`, alternating tick by tick along the same path
-    of states (so both see the same machine load), and the observer and isolator updates alone.
-    The path's states are not the motion the commanded torques produce, so the observer sees
-    unexplained torques and the isolator declares and follows faults on most joints: the wrapped
+    of states (so both see the same machine load; the garbage collector paused), and the
+    observer and isolator updates alone. The path's states are not the motion the commanded
+    torques produce, so the observer sees unexplained torques and the isolator declares and
+    follows faults on most joints: the wrapped
     tick is its costly branch (an upper bound); ``isolator_update`` alone, at rest with zero
     residual, is its common, healthy branch."""
     from ..control.hqp import gfs_hqp
@@ -235,12 +236,13 @@ def bench_detection(
         t_plain = np.empty(len(states))
         t_wrapped = np.empty(len(states))
         clock = time.perf_counter_ns
-        for i, (q, qd) in enumerate(states):
-            for ctrl, samples in ((plain, t_plain), (wrapped, t_wrapped)):
-                t0 = clock()
-                st.update(q, qd)
-                ctrl.compute(st, ref, full, 0.0)
-                samples[i] = (clock() - t0) / 1e3
+        with _gc_paused():
+            for i, (q, qd) in enumerate(states):
+                for ctrl, samples in ((plain, t_plain), (wrapped, t_wrapped)):
+                    t0 = clock()
+                    st.update(q, qd)
+                    ctrl.compute(st, ref, full, 0.0)
+                    samples[i] = (clock() - t0) / 1e3
         entry: dict[str, Any] = {}
         for key, samples in (("hqp_gfs", t_plain), ("hqp_gfs_observed", t_wrapped)):
             entry[key] = percentiles(samples[50:])
