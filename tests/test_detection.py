@@ -594,15 +594,18 @@ def test_a_joint_announced_free_early_is_waited_for_before_its_lock_is_decided()
     """With torque sensors: a locked joint whose brake holds nothing at first (the reading is 0
     N m against a 5 N m command) is announced free after the unheld ticks; it moved slowly (0.09
     rad/s) until 6 ticks after the mismatch began, so its first lock window is not still.
-    Without ``lock_wait`` it stays free; with it, the window slides on, and once the brake holds
-    (1 N m from tick 105) it is locked."""
+    Without ``lock_wait`` (nor ``relock_held``) it stays free; with it, the window slides on,
+    and once the brake holds (1 N m from tick 105) it is locked. With ``relock_held`` and no
+    ``lock_wait`` it is locked later, at the first multiple of ``lock_ticks`` ticks after its
+    free announcement whose window is still and held; a brake that never holds anything (the
+    reading stays 0 N m) is not, nor is a still free joint."""
     from ftc_opt.detection import FaultIsolator
 
     r = robot(ROBOT)
     k, dt = r.nq, 0.002
 
-    def run(lock_wait: int) -> list[tuple[int, JointMode]]:
-        settings = replace(TORQUE_SENSOR_ISOLATION, lock_wait=lock_wait)
+    def run(lock_wait: int, relock: bool, held: float = 1.0) -> list[tuple[int, JointMode]]:
+        settings = replace(TORQUE_SENSOR_ISOLATION, lock_wait=lock_wait, relock_held=relock)
         iso = FaultIsolator(r, settings, dt=dt, torque_sensing=True)
         q, zeros, tau = r.home.copy(), np.zeros(k), np.zeros(k)
         tau[3] = 5.0
@@ -612,14 +615,21 @@ def test_a_joint_announced_free_early_is_waited_for_before_its_lock_is_decided()
                 q[3] += 0.09 * dt
                 qd[3] = 0.09
             if i >= 97:
-                m[3] = (0.0 if i < 105 else 1.0) - tau[3]  # the brake's reading less the command
+                m[3] = (0.0 if i < 105 else held) - tau[3]  # the brake's reading less the command
             iso.update(i * dt, q.copy(), qd, m, tau, tau)
         return [(round(d.t / dt), d.mode) for d in iso.decisions if d.joint == 3]
 
-    early = run(0)
+    early = run(0, False)
     assert [m for _, m in early] == [JointMode.PENDING, JointMode.FREE]
-    waited = run(10)
+    waited = run(10, False)
     assert waited[:2] == early and waited[-1] == (102 + 10 - 1, JointMode.LOCKED)
+    relocked = run(0, True)
+    assert relocked[:2] == early and [m for _, m in relocked[2:]] == [JointMode.LOCKED]
+    t_free, t_lock = early[1][0], relocked[2][0]
+    lock_ticks = TORQUE_SENSOR_ISOLATION.lock_ticks
+    # the first check after the brake began to hold (tick 105), whose window is still
+    assert t_lock == t_free + lock_ticks * -(-(105 - t_free) // lock_ticks)
+    assert run(0, True, held=0.0) == early  # nothing held: a free joint, for all it can tell
 
 
 def test_probation_with_torque_sensing_leaves_the_baseline_alone() -> None:

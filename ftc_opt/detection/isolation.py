@@ -114,12 +114,16 @@ does not fit to within twice their noise (the impulse of a brake stopping the jo
 torque that changed within the window), the mean is used. And
 a joint announced healthy restarts its residual filter from the newest mismatch (the torque a
 brake held before its release is not left to decay through the filter and be detected again).
+With ``relock_held``, a joint announced free is announced **locked** once it has been still over
+a whole lock window (ending at a multiple of ``lock_ticks`` ticks after the announcement) and its
+sensor reads a held torque over it: a brake that the resolution took for a free joint (an onset
+found before the brake engaged keeps the joint's last motion in the window) shows itself later,
+and a free joint's sensor reads no held torque, still or not.
 
 Optionally, no joint is detected for ``recovery_grace`` s after a recovery: the residual still
 carries the torque the failed actuator or the brake did not deliver, decaying through the
 observer's and the residual filter's lags (time constants 1/K_O and ``residual_time``), and the
-controller's command changes abruptly with the announced actuation. Off by default: 60 ms changed
-no false alarm on the tuning campaign and isolated two fewer free failures there.
+controller's command changes abruptly with the announced actuation (off by default).
 """
 
 from __future__ import annotations
@@ -189,6 +193,7 @@ class IsolationSettings:
     lock_wait: int = 10
     held_fraction: float = 0.0
     unheld_ticks: int = 0
+    relock_held: bool = False
     move_span: float = 1e-3
     move_speed: float = 0.1
     unlock_speed: float = 0.1
@@ -257,6 +262,7 @@ TORQUE_SENSOR_ISOLATION = IsolationSettings(
     threshold_velocity=0.0,
     baseline_time=1e6,
     unheld_ticks=3,
+    relock_held=True,
     recovery_probation=0,
     absorb_false_detections=False,
 )
@@ -265,15 +271,11 @@ floor is the sensor noise (σ_τ = 0.05 N m through the residual filter, about 0
 with 2 % of the command for a sensor's gain error, and no baseline (a time constant of 10⁶ s):
 there is no slow model error to absorb, and a baseline would absorb a brake's slowly growing
 torque instead and announce its release as a fault. A still joint whose sensor reads no held
-torque is announced free after 3 ticks (``unheld_ticks``, chosen on the `tuning` campaign:
-results/tuning/isolation_torque) instead of at the end of the lock window. No recovery
-probation, and a false detection leaves the baseline alone: the mismatch has no memory and no
-model error, so a recovered joint's filter restarts from the newest reading (neither rule was
-judged with sensors). No active probe: with ``active_probe`` = 1.2 it was adopted on
-`tuning_seed3` (results/tuning/isolation_seed3/observer_torque.json) and taken back after
-`standard`, where it isolated many more free failures but cost survival
-(results/detection/standard_observer_torque_probe_effect.json; docs/detection.md). The other
-settings are the observer's."""
+torque is announced free after 3 ticks (``unheld_ticks``) instead of at the end of the lock
+window. No recovery probation, and a false detection leaves the baseline alone: the mismatch has
+no memory and no model error, so a recovered joint's filter restarts from the newest reading.
+No active probe (docs/detection.md says how each of these was chosen). The other settings are
+the observer's."""
 
 
 def lock_window(
@@ -558,6 +560,15 @@ class FaultIsolator:
         tau = self._tau_hist[rows, j]
         return holds_torque(self._r_hist[rows, j] + tau, tau, float(self._theta0[j]))
 
+    def _relocks(self, j: int) -> bool:
+        """``relock_held`` with torque sensing: joint j, free since a multiple of ``lock_ticks``
+        ticks, was still and held over the newest ``lock_ticks`` (module docstring)."""
+        s = self.settings
+        if not (s.relock_held and self.torque_sensing) or (self._n - self._since[j]) % s.lock_ticks:
+            return False
+        win = lock_window(self._q_hist[:, j], self._n, self._n - s.lock_ticks - 1, s, self.dt)
+        return win[2] < s.lock_span and win[3] <= s.move_speed and self._holds_torque(j, win[1])
+
     def _settle(
         self,
         j: int,
@@ -636,6 +647,9 @@ class FaultIsolator:
                 self._settle(j, fit, since, recent, drift, speed)
                 if self.modes[j] is not JointMode.FREE:
                     return
+        if mode is JointMode.FREE and j not in self._provisional and self._relocks(j):
+            self._set(j, JointMode.LOCKED)
+            return
         if mode is JointMode.LOCKED and abs(qd) > s.unlock_speed:
             self._set(j, JointMode.HEALTHY)
             return
