@@ -7,6 +7,8 @@
                                          residual r ≈ unexplained joint torque
 :mod:`~ftc_opt.detection.isolation`      :class:`FaultIsolator`: per joint healthy / free /
                                          locked / degraded (with scale), recovery by probing
+:mod:`~ftc_opt.detection.modes`          :class:`JointMode`, :class:`Decision`: what the
+                                         isolator announces, and the actuation it hands on
 :mod:`~ftc_opt.detection.evidence`       the held torque and the stillness a joint's recorded
                                          ticks show (the isolator's locked test)
 :mod:`~ftc_opt.detection.fit`            the delivered torque fraction ŝ, least squares
@@ -19,13 +21,8 @@
 """
 
 from .controller import ObservedController
-from .isolation import (
-    TORQUE_SENSOR_ISOLATION,
-    Decision,
-    FaultIsolator,
-    IsolationSettings,
-    JointMode,
-)
+from .isolation import TORQUE_SENSOR_ISOLATION, FaultIsolator, IsolationSettings
+from .modes import Decision, JointMode
 from .observer import MomentumObserver
 from .probing import ActiveProbe
 from .sensing import ENCODER_19_BIT, TORQUE_SENSOR_NOISE, EncoderSensor, SensorModel

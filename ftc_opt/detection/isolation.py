@@ -128,7 +128,6 @@ controller's command changes abruptly with the announced actuation (off by defau
 
 from __future__ import annotations
 
-import enum
 import math
 from dataclasses import dataclass, fields
 
@@ -140,33 +139,9 @@ from ..model.robot import RobotModel
 from ..model.selection import JointSelection
 from .evidence import held_since_onset, holds_torque, stillness
 from .fit import ChainArgs, ChainResponse, RecoveryWatch, ScaleFit
+from .modes import ACTUATOR_FAILED, Decision, JointMode, announced, probe_torque
 
 Array = NDArray[np.float64]
-
-
-class JointMode(enum.Enum):
-    """What the isolator believes of one joint's actuator."""
-
-    HEALTHY = "healthy"
-    PENDING = "pending"  # detected, announced free-swinging, mode not yet resolved
-    FREE = "free"
-    LOCKED = "locked"
-    DEGRADED = "degraded"
-
-
-@dataclass(frozen=True)
-class Decision:
-    """One change of a joint's announced mode at time ``t`` (s); ``scale`` for degraded."""
-
-    t: float
-    joint: int
-    mode: JointMode
-    scale: float = 1.0
-
-    def to_dict(self, joint_names: tuple[str, ...] | None = None) -> dict[str, object]:
-        """JSON record; the joint by name when ``joint_names`` is given, else by index."""
-        joint: object = self.joint if joint_names is None else joint_names[self.joint]
-        return {"t": self.t, "joint": joint, "mode": self.mode.value, "scale": self.scale}
 
 
 @dataclass(frozen=True)
@@ -295,36 +270,14 @@ def lock_window(
     return since, recent, drift, speed, stopping and since < s.lock_ticks + s.lock_wait
 
 
-def announced(
-    robot: RobotModel, modes: list[JointMode], scale: Array, last: JointSelection
-) -> JointSelection:
-    """The actuation the controllers are handed: pending, free and locked joints failed (locked
-    ones also as locked), degraded ones at their announced ``scale``; ``last`` if that would be
-    every joint (never announce an arm with nothing left to act)."""
-    failed = [
-        j for j, m in enumerate(modes) if m in (JointMode.PENDING, JointMode.FREE, JointMode.LOCKED)
-    ]
-    if len(failed) >= robot.nq:
-        return last
-    locked = [j for j, m in enumerate(modes) if m is JointMode.LOCKED]
-    s = scale.copy()
-    s[failed] = 0.0
-    names = tuple(robot.joint_names[j] for j in failed)
-    return JointSelection(robot.nq, tuple(failed), names, tuple(locked), tuple(s))
-
-
-def probe_torque(
-    modes: list[JointMode], amplitude: Array, period: float, t: float, out: Array
-) -> Array:
-    """The probe at time t (s), written into ``out``: a square wave of ``amplitude`` (N m) and
-    ``period`` (s; 0: none) on the joints announced free, locked or pending, zero elsewhere."""
-    out[:] = 0.0
-    if period > 0.0:
-        sign = 1.0 if (t % period) < 0.5 * period else -1.0
-        for j, m in enumerate(modes):
-            if m in (JointMode.FREE, JointMode.LOCKED, JointMode.PENDING):
-                out[j] = sign * amplitude[j]
-    return out
+def _sensing(torque_sensing: bool, velocity_filter: float, differenced: bool) -> bool:
+    """``torque_sensing``, checked against the velocity options (no velocity lag with it)."""
+    if torque_sensing and (velocity_filter != 0.0 or differenced):
+        raise DetectionConfigError(
+            "with torque_sensing (no velocity lag) velocity_filter must be 0 and differenced "
+            f"False, got {velocity_filter!r}, {differenced!r}"
+        )
+    return torque_sensing
 
 
 class FaultIsolator:
@@ -342,18 +295,12 @@ class FaultIsolator:
         torque_sensing: bool = False,
     ) -> None:
         self.robot = robot
-        self.torque_sensing = bool(torque_sensing)
-        if self.torque_sensing and (velocity_filter != 0.0 or differenced):
-            raise DetectionConfigError(
-                "with torque_sensing (no velocity lag) velocity_filter must be 0 and differenced "
-                f"False, got {velocity_filter!r}, {differenced!r}"
-            )
+        self.torque_sensing = _sensing(bool(torque_sensing), velocity_filter, differenced)
         self.velocity_filter = float(velocity_filter)
         self.differenced = bool(differenced)
         self.settings = s = settings or IsolationSettings()
         self.dt = float(dt)
-        k = robot.nq
-        self.k = k
+        self.k = robot.nq
         self._a = 1.0 if self.torque_sensing else s.observer_gain * self.dt
         self._b = 1.0 - math.exp(-self.dt / s.residual_time) if s.residual_time > 0 else 1.0
         chain = (self._a, self._b, s.residual_stages, self.velocity_filter, self.differenced)
@@ -410,13 +357,10 @@ class FaultIsolator:
     def _set(self, j: int, mode: JointMode, scale: float = 1.0, watch: int = 0) -> None:
         """Announce joint j in ``mode``; a healthy joint is put on probation for
         ``recovery_probation`` ticks after a recovery, or ``watch`` ticks (a false detection)."""
-        recovered = mode is JointMode.HEALTHY and self.modes[j] in (
-            JointMode.FREE,
-            JointMode.LOCKED,
-            JointMode.DEGRADED,
-        )
+        s = self.settings
+        recovered = mode is JointMode.HEALTHY and self.modes[j] in ACTUATOR_FAILED
         if recovered:
-            self._grace_until = self._n + round(self.settings.recovery_grace / self.dt)
+            self._grace_until = self._n + round(s.recovery_grace / self.dt)
         self.modes[j] = mode
         self._healthy[j] = mode is JointMode.HEALTHY
         self._since[j] = self._n
@@ -432,13 +376,11 @@ class FaultIsolator:
             self._count[j] = 0
             restart = None
             if self.torque_sensing:  # the mismatch has no memory: neither has its filter
-                restart = self._r_hist[(self._n - 1) % self.settings.history, j]
-            elif recovered and (
-                self.settings.restart_on_recovery or self.settings.recovery_probation
-            ):
+                restart = self._r_hist[(self._n - 1) % s.history, j]
+            elif recovered and (s.restart_on_recovery or s.recovery_probation):
                 restart = self.baseline[j]  # the observer's residual restarts there too
                 self.restarts.append((j, float(restart)))
-            ticks = self.settings.recovery_probation if recovered else watch
+            ticks = s.recovery_probation if recovered else watch
             if ticks:
                 self._watch[j] = RecoveryWatch(self._chain, ticks, float(self._min_exc[j]), self._n)
             if restart is not None:
@@ -561,8 +503,7 @@ class FaultIsolator:
         return holds_torque(self._r_hist[rows, j] + tau, tau, float(self._theta0[j]))
 
     def _relocks(self, j: int) -> bool:
-        """``relock_held`` with torque sensing: joint j, free since a multiple of ``lock_ticks``
-        ticks, was still and held over the newest ``lock_ticks`` (module docstring)."""
+        """``relock_held``: free joint j still and held over a later lock window (docstring)."""
         s = self.settings
         if not (s.relock_held and self.torque_sensing) or (self._n - self._since[j]) % s.lock_ticks:
             return False
