@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -15,9 +13,7 @@ def as_vector(value: ArrayLike, size: int, name: str) -> NDArray[np.float64]:
     arr = np.asarray(value, dtype=np.float64)
     if arr.shape != (size,):
         raise ShapeError(f"{name} must have shape ({size},), got {arr.shape}")
-    # a finite sum implies finite entries (the cheap test of the 500 Hz loop); only a sum that
-    # is not finite needs the entry-wise one (it may have overflowed)
-    if not math.isfinite(float(np.add.reduce(arr))) and not np.isfinite(arr).all():
+    if not np.isfinite(arr).all():
         raise NonFiniteError(f"{name} contains non-finite values: {arr}")
     return arr
 

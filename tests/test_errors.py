@@ -43,12 +43,14 @@ def test_state_rejects_bad_shapes_and_non_finite() -> None:
 
 
 def test_finite_values_whose_sum_overflows_are_accepted() -> None:
-    """The finiteness test sums first: a sum that overflows must not reject finite values."""
+    """Finite values whose sum overflows are finite (a finiteness test must not sum them), and
+    the command's clip, two ufuncs, is np.clip's."""
     from ftc_opt._validate import as_vector
     from ftc_opt.control.hqp.solver import joint_command
 
     v = as_vector([1e308, 1e308, -1.0], 3, "v")
-    assert np.isinf(v.sum()) and np.array_equal(v, [1e308, 1e308, -1.0])
+    with np.errstate(over="ignore"):
+        assert np.isinf(v.sum()) and np.array_equal(v, [1e308, 1e308, -1.0])
     st = RobotState(robot("panda"))
     st.update(np.zeros(7), np.zeros(7))
     tau_lim = np.full(7, 5.0)

@@ -28,7 +28,6 @@ imported before this module).
 from __future__ import annotations
 
 import importlib
-import math
 import sys
 import time
 import types
@@ -187,8 +186,7 @@ class ProxsuiteBackend(QpBackend):
         z = np.array(res.x)
         if status == _SOLVED:
             ok, code, name = True, QpStatus.SOLVED, "PROXQP_SOLVED"
-            # a finite sum implies finite entries; only an overflowing sum needs the full test
-            if not math.isfinite(float(np.add.reduce(z))) and not np.isfinite(z).all():
+            if not np.isfinite(z).all():
                 ok, code = False, QpStatus.NOT_FINITE
         else:
             ok = False
