@@ -597,25 +597,29 @@ def test_a_joint_announced_free_early_is_waited_for_before_its_lock_is_decided()
     Without ``lock_wait`` (nor ``relock_held``) it stays free; with it, the window slides on,
     and once the brake holds (1 N m from tick 105) it is locked. With ``relock_held`` and no
     ``lock_wait`` it is locked later, at the first multiple of ``lock_ticks`` ticks after its
-    free announcement whose window is still and held; a brake that never holds anything (the
-    reading stays 0 N m) is not, nor is a still free joint."""
+    free announcement whose window is still and reads a constant held torque above θ₀ whatever
+    the probe commands; a brake that holds 0.1 N m (below θ₀ = 0.15 N m) is not, nor is a free
+    joint (reading 0 N m), still or not, nor an actuator that delivers its probe (recovered)."""
     from ftc_opt.detection import FaultIsolator
 
     r = robot(ROBOT)
     k, dt = r.nq, 0.002
 
-    def run(lock_wait: int, relock: bool, held: float = 1.0) -> list[tuple[int, JointMode]]:
+    def run(
+        lock_wait: int, relock: bool, held: float = 1.0, delivered: float = 0.0
+    ) -> list[tuple[int, JointMode]]:
         settings = replace(TORQUE_SENSOR_ISOLATION, lock_wait=lock_wait, relock_held=relock)
         iso = FaultIsolator(r, settings, dt=dt, torque_sensing=True)
         q, zeros, tau = r.home.copy(), np.zeros(k), np.zeros(k)
-        tau[3] = 5.0
         for i in range(180):
+            tau[3] = 5.0 + iso.probe(i * dt)[3]  # the command, with the probe once detected
             qd, m = zeros.copy(), zeros.copy()
             if 60 <= i < 103:
                 q[3] += 0.09 * dt
                 qd[3] = 0.09
-            if i >= 97:
-                m[3] = (0.0 if i < 105 else held) - tau[3]  # the brake's reading less the command
+            if i >= 97:  # the sensor's reading less the command
+                reading = 0.0 if i < 105 else held + delivered * (tau[3] - 5.0)
+                m[3] = reading - tau[3]
             iso.update(i * dt, q.copy(), qd, m, tau, tau)
         return [(round(d.t / dt), d.mode) for d in iso.decisions if d.joint == 3]
 
@@ -627,9 +631,14 @@ def test_a_joint_announced_free_early_is_waited_for_before_its_lock_is_decided()
     assert relocked[:2] == early and [m for _, m in relocked[2:]] == [JointMode.LOCKED]
     t_free, t_lock = early[1][0], relocked[2][0]
     lock_ticks = TORQUE_SENSOR_ISOLATION.lock_ticks
-    # the first check after the brake began to hold (tick 105), whose window is still
-    assert t_lock == t_free + lock_ticks * -(-(105 - t_free) // lock_ticks)
+    # a check whose window lies after the brake began to hold (tick 105), with the probe's
+    # command varying in it (a 40 ms square wave: 20 ticks)
+    assert t_lock >= 105 + lock_ticks - 1 and (t_lock - t_free) % lock_ticks == 0
+    assert t_lock <= 105 + 3 * lock_ticks
+    assert run(0, True, held=0.1) == early  # below θ₀
     assert run(0, True, held=0.0) == early  # nothing held: a free joint, for all it can tell
+    acting = run(0, True, held=0.0, delivered=1.0)  # the probe acts: no brake (ŝ decides)
+    assert JointMode.LOCKED not in [m for _, m in acting]
 
 
 def test_probation_with_torque_sensing_leaves_the_baseline_alone() -> None:

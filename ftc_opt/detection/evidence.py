@@ -2,8 +2,9 @@
 
 The isolator's tests on the ring of its last ticks (:mod:`~ftc_opt.detection.isolation`, module
 docstring, "Isolation" and "Torque sensors"): the held torque a joint torque sensor reads
-(:func:`holds_torque`), the one the momentum observer sees (:func:`observed_hold`,
-:func:`held_since_onset`), and a joint's drift and still run (:func:`stillness`).
+(:func:`holds_torque`, :func:`constant_hold`), the one the momentum observer sees
+(:func:`observed_hold`, :func:`held_since_onset`), and a joint's drift and still run
+(:func:`stillness`).
 """
 
 from __future__ import annotations
@@ -37,6 +38,22 @@ def holds_torque(readings: Array, commands: Array, theta0: float) -> bool:
         if float(res @ res) <= (n - 2) * (2.0 * theta0 / 3.0) ** 2:  # the line fits the noise
             return abs(c) > theta0 * math.sqrt(1.0 / n + mean_tau * mean_tau / spread)
     return bool(abs(held) > theta0 / math.sqrt(n))
+
+
+def constant_hold(readings: Array, commands: Array, noise: float) -> tuple[float, float] | None:
+    """(â, ĉ) of the least-squares line τ̃ = a τ + c through joint torque sensor ``readings``
+    τ̃ (N m) against the ``commands`` τ (N m), when the commands vary (their spread is not zero)
+    and the line leaves at most twice the reading ``noise`` (N m, per reading); None otherwise.
+    A brake reads a ≈ 0 and c its held torque, a degraded actuator a its scale and c ≈ 0."""
+    n = len(readings)
+    dev = commands - float(commands.mean())
+    spread = float(dev @ dev)
+    if n < 3 or spread <= 0.0:
+        return None
+    a = float(dev @ readings) / spread
+    c = float(readings.mean()) - a * float(commands.mean())
+    res = readings - a * commands - c
+    return (a, c) if float(res @ res) <= (n - 2) * (2.0 * noise) ** 2 else None
 
 
 def observed_hold(e: Array, tau: Array, response: ChainResponse, n: int) -> float:

@@ -115,10 +115,14 @@ torque that changed within the window), the mean is used. And
 a joint announced healthy restarts its residual filter from the newest mismatch (the torque a
 brake held before its release is not left to decay through the filter and be detected again).
 With ``relock_held``, a joint announced free is announced **locked** once it has been still over
-a whole lock window (ending at a multiple of ``lock_ticks`` ticks after the announcement) and its
-sensor reads a held torque over it: a brake that the resolution took for a free joint (an onset
-found before the brake engaged keeps the joint's last motion in the window) shows itself later,
-and a free joint's sensor reads no held torque, still or not.
+a whole lock window (ending at a multiple of ``lock_ticks`` ticks after the announcement) whose
+readings are a constant torque the command does not move, above θ₀: the line τ̃ = a τ + c
+through them fits to twice the noise θ₀/3 (:func:`~.evidence.constant_hold`; the probe makes the
+command vary), with |â| < ``free_scale`` and |ĉ| > θ₀. A brake that the resolution took for a
+free joint (an onset found before the brake engaged keeps the joint's last motion in the window)
+shows itself so later. A free joint reads noise only (the test, repeated every window, asks for
+θ₀, not the lock window's three standard errors of the mean), and a recovered or degraded
+actuator reads a ≈ s.
 
 Optionally, no joint is detected for ``recovery_grace`` s after a recovery: the residual still
 carries the torque the failed actuator or the brake did not deliver, decaying through the
@@ -137,7 +141,7 @@ from numpy.typing import NDArray
 from ..errors import DetectionConfigError
 from ..model.robot import RobotModel
 from ..model.selection import JointSelection
-from .evidence import held_since_onset, holds_torque, stillness
+from .evidence import constant_hold, held_since_onset, holds_torque, stillness
 from .fit import ChainArgs, ChainResponse, RecoveryWatch, ScaleFit
 from .modes import ACTUATOR_FAILED, Decision, JointMode, announced, probe_torque
 
@@ -329,11 +333,9 @@ class FaultIsolator:
         self.threshold = self._theta0.copy()
         self._count = np.zeros(k, dtype=int)
         self._recovering = np.zeros(k, dtype=int)
-        self._e_hist = np.zeros((n, k))
         self._r_hist = np.zeros((n, k))  # the raw input r (the mismatch with torque sensing)
-        self._tau_hist = np.zeros((n, k))
-        self._q_hist = np.zeros((n, k))
-        self._qd_hist = np.zeros((n, k))
+        hist = (np.zeros((n, k)) for _ in range(4))
+        self._e_hist, self._tau_hist, self._q_hist, self._qd_hist = hist
         self._n = 0  # ticks seen
         self._fits: dict[int, ScaleFit] = {}
         self._provisional: set[int] = set()  # announced free before the end of the lock window
@@ -508,7 +510,10 @@ class FaultIsolator:
         if not (s.relock_held and self.torque_sensing) or (self._n - self._since[j]) % s.lock_ticks:
             return False
         win = lock_window(self._q_hist[:, j], self._n, self._n - s.lock_ticks - 1, s, self.dt)
-        return win[2] < s.lock_span and win[3] <= s.move_speed and self._holds_torque(j, win[1])
+        tau, theta0 = self._tau_hist[win[1], j], float(self._theta0[j])
+        line = constant_hold(self._r_hist[win[1], j] + tau, tau, theta0 / 3.0)
+        still = win[2] < s.lock_span and win[3] <= s.move_speed
+        return still and line is not None and abs(line[0]) < s.free_scale and abs(line[1]) > theta0
 
     def _settle(
         self,
