@@ -252,10 +252,10 @@ there is no slow model error to absorb, and a baseline would absorb a brake's sl
 torque instead and announce its release as a fault. A still joint whose sensor reads no held
 torque is announced free after 3 ticks (``unheld_ticks``) instead of at the end of the lock
 window, and a joint announced free that is later still and reads a constant held torque above
-θ₀ is locked (``relock_held``). No recovery probation, and a false detection leaves the baseline alone: the mismatch has
-no memory and no model error, so a recovered joint's filter restarts from the newest reading.
-No active probe (docs/detection.md says how each of these was chosen). The other settings are
-the observer's."""
+θ₀ is locked (``relock_held``). No recovery probation, and a false detection leaves the
+baseline alone: the mismatch has no memory and no model error, so a recovered joint's filter
+restarts from the newest reading. No active probe (docs/detection.md says how each of these
+was chosen). The other settings are the observer's."""
 
 
 def lock_window(
