@@ -23,7 +23,7 @@ the ratio, and the largest difference of their torques (the two assemblies round
 and the solver stops within its tolerance, so they agree to about 10⁻⁶ N m, not to the bit).
 It is a measurement of a design, not a controller: limit relaxation, fallbacks, failed joints
 and the iteration budget are the library's and are not reproduced here (every tick of the path
-must be solved at the first attempt; the script checks it).
+must be solved at the first attempt: the file records the rate, ``solved_rate``).
 
     python experiments/bench_compiled_tick.py [-n 2000] [--out results/bench/compiled_tick.json]
 """
@@ -192,6 +192,7 @@ def measure(robot_name: str, n: int) -> dict[str, Any]:
     }
     out["max_abs_torque_difference_Nm"] = float(diff.max())
     out["solved_rate"] = {"library": lib_found / n, "compiled": comp.found / n}
+    # CasADi operations of the function (its n_instructions), not machine instructions
     out["compiled_function_instructions"] = int(comp.fun.symbolic.n_instructions())
     return out
 
