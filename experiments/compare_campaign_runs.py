@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from ftc_opt import atomic
+from ftc_opt.app.campaign.summary import episode_lines
 from ftc_opt.app.provenance import provenance
 from ftc_opt.errors import FtcError
 
@@ -38,8 +39,7 @@ def episodes(folder: Path) -> dict[tuple[str, str, int], dict[str, Any]]:
     if not path.exists():
         raise RunComparisonError(f"{path} missing: run `ftc-opt campaign summary` on the folder")
     out: dict[tuple[str, str, int], dict[str, Any]] = {}
-    for line in path.read_text().splitlines():
-        rec = json.loads(line)
+    for rec in episode_lines(folder):
         key = (rec["method"], rec["robot"], int(rec["index"]))
         if key in out:
             raise RunComparisonError(f"{path} holds episode {key} twice")

@@ -51,7 +51,6 @@ Writes FILE with, per variant, those counts, the episodes' commits and the verdi
 from __future__ import annotations
 
 import argparse
-import json
 import math
 from collections import Counter
 from pathlib import Path
@@ -59,13 +58,14 @@ from typing import Any
 
 from ftc_opt import atomic
 from ftc_opt.app.campaign.detection import failure_events, false_alarms, record_from_line
+from ftc_opt.app.campaign.summary import episode_lines
 from ftc_opt.app.provenance import provenance
 
 
 def figures(folder: Path) -> dict[str, Any]:
     """Counts of one campaign folder: isolated failures per robot and mode (all, observable),
     false alarms, wrong-joint detections, survived episodes per method and robot."""
-    lines = [json.loads(x) for x in (folder / "episodes.jsonl").read_text().splitlines()]
+    lines = episode_lines(folder)
     isolated: Counter[str] = Counter()
     observable: Counter[str] = Counter()
     failures: Counter[str] = Counter()
@@ -110,8 +110,7 @@ def sign_test(losses: int, wins: int) -> float:
 def episodes(folder: Path) -> dict[tuple[str, str, str], dict[str, Any]]:
     """The episode lines of a campaign folder by (method, robot, scenario id), each once."""
     out = {}
-    for x in (folder / "episodes.jsonl").read_text().splitlines():
-        line = json.loads(x)
+    for line in episode_lines(folder):
         key = (line["method"], line["robot"], line["scenario_id"])
         if key in out:
             raise SystemExit(f"{folder}: episode {key} appears twice")

@@ -29,6 +29,7 @@ from typing import Any
 
 from ftc_opt import atomic
 from ftc_opt.app.campaign.episode import campaign_robot, run_campaign_episode
+from ftc_opt.app.campaign.summary import episode_lines
 from ftc_opt.app.provenance import provenance
 from ftc_opt.campaign.distribution import load_distribution
 from ftc_opt.campaign.sampling import sample_scenario
@@ -58,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"{args.campaign}: only oracle campaigns are rerun here")
     dist = load_distribution(meta["distribution"]["name"])
     run = json.loads((folder / f"run_{args.method}.json").read_text())
-    lines = [json.loads(x) for x in (folder / "episodes.jsonl").read_text().splitlines()]
+    lines = episode_lines(folder)
     rows: list[dict[str, Any]] = []
     for robot in dist.robots:
         mine = [x for x in lines if x["robot"] == robot and x["method"] == args.method]

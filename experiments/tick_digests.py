@@ -59,27 +59,34 @@ def actuations(k: int) -> dict[str, JointSelection]:
     }
 
 
-def case_digest(robot_name: str, setting: str, actuation: str) -> str:
-    """The digest of one case (module docstring), 16 hex digits."""
-    robot = load_robot(robot_name)
-    k = robot.nq
-    st = RobotState(robot)
-    index = GfsIndex(robot, [1])
-    states = _path_states(k, robot.home, TICKS)
-    ref = Regulation(st.update(robot.home, np.zeros(k)).x + 0.005)(0.0)
-    act = actuations(k)[actuation]
+class RobotPath:
+    """What every case of one robot shares: the model, its state, the GFS index, the path."""
+
+    def __init__(self, robot_name: str) -> None:
+        self.robot = load_robot(robot_name)
+        k = self.robot.nq
+        self.st = RobotState(self.robot)
+        self.index = GfsIndex(self.robot, [1])
+        self.states = _path_states(k, self.robot.home, TICKS)
+        self.ref = Regulation(self.st.update(self.robot.home, np.zeros(k)).x + 0.005)(0.0)
+
+
+def case_digest(path: RobotPath, setting: str, actuation: str) -> str:
+    """The digest of one case (module docstring), 16 hex digits, with a fresh controller."""
+    robot, st, ref = path.robot, path.st, path.ref
+    act = actuations(robot.nq)[actuation]
     backend, settings = SETTINGS[setting]
-    ctrl = gfs_hqp(robot, [1], settings, backend=backend, gfs_index=index)
+    ctrl = gfs_hqp(robot, [1], settings, backend=backend, gfs_index=path.index)
     ctrl.reset(robot.home)
     h = hashlib.sha256()
-    for i, (q, qd) in enumerate(states):
+    for i, (q, qd) in enumerate(path.states):
         if setting == "2lv" and i == TICKS // 2:
             ctrl.set_torque_demand(0, 0.5)
         st.update(q, qd)
         ctrl.compute(st, ref, act, 0.0)
         r = ctrl.last_result
         if r is None:
-            raise FtcError(f"{robot_name} {setting} {actuation}: no result at tick {i}")
+            raise FtcError(f"{robot.name} {setting} {actuation}: no result at tick {i}")
         h.update(r.tau.tobytes())
         h.update(r.qdd.tobytes())
         h.update(r.status.value.encode())
@@ -103,10 +110,10 @@ def main() -> None:
     cases: dict[str, str] = {}
     total = hashlib.sha256()
     for robot in ("panda", "humanoid_arm"):
-        k = load_robot(robot).nq
+        path = RobotPath(robot)
         for setting in SETTINGS:
-            for actuation in actuations(k):
-                d = cases[f"{robot}/{setting}/{actuation}"] = case_digest(robot, setting, actuation)
+            for actuation in actuations(path.robot.nq):
+                d = cases[f"{robot}/{setting}/{actuation}"] = case_digest(path, setting, actuation)
                 total.update(d.encode())
                 print(robot, setting, actuation, d, flush=True)
     data: dict[str, Any] = {

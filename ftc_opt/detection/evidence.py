@@ -22,38 +22,36 @@ Array = NDArray[np.float64]
 def holds_torque(readings: Array, commands: Array, theta0: float) -> bool:
     """Whether joint torque sensor ``readings`` τ̃ (N m) over n ticks show a torque that the
     ``commands`` τ (N m) the actuator was given do not explain, at three standard errors of a
-    reading noise θ₀/3: ĉ of the fit τ̃ = a τ + c, or the mean of τ̃ when the commands are too
-    steady to fit or the line leaves more than twice that noise (a brake's stopping impulse, a
-    held torque that changed within the window) (:mod:`~.isolation`'s docstring, "Torque
-    sensors")."""
+    reading noise θ₀/3: ĉ of the fit τ̃ = a τ + c (:func:`constant_hold`), or the mean of τ̃
+    when the commands are too steady to fit or the line leaves more than twice that noise (a
+    brake's stopping impulse, a held torque that changed within the window)
+    (:mod:`~.isolation`'s docstring, "Torque sensors")."""
     n = len(readings)
     mean_tau = float(commands.mean())
     dev = commands - mean_tau
     spread = float(dev @ dev)
-    held = float(readings.mean())
     if n > 2 and spread > 0.0 and mean_tau * mean_tau / spread <= 3.0 / n:
-        a = float(dev @ readings) / spread
-        c = held - a * mean_tau
-        res = readings - a * commands - c
-        if float(res @ res) <= (n - 2) * (2.0 * theta0 / 3.0) ** 2:  # the line fits the noise
-            return abs(c) > theta0 * math.sqrt(1.0 / n + mean_tau * mean_tau / spread)
-    return bool(abs(held) > theta0 / math.sqrt(n))
+        line = constant_hold(readings, commands, theta0)
+        if line is not None:  # the line fits the noise
+            return abs(line[1]) > theta0 * math.sqrt(1.0 / n + mean_tau * mean_tau / spread)
+    return bool(abs(float(readings.mean())) > theta0 / math.sqrt(n))
 
 
-def constant_hold(readings: Array, commands: Array, noise: float) -> tuple[float, float] | None:
+def constant_hold(readings: Array, commands: Array, theta0: float) -> tuple[float, float] | None:
     """(â, ĉ) of the least-squares line τ̃ = a τ + c through joint torque sensor ``readings``
-    τ̃ (N m) against the ``commands`` τ (N m), when the commands vary (their spread is not zero)
-    and the line leaves at most twice the reading ``noise`` (N m, per reading); None otherwise.
-    A brake reads a ≈ 0 and c its held torque, a degraded actuator a its scale and c ≈ 0."""
+    τ̃ (N m) against the ``commands`` τ (N m), when there are three or more, the commands vary
+    and the line leaves at most twice the reading noise θ₀/3 (N m, per reading); None
+    otherwise. A brake reads a ≈ 0 and c its held torque, a degraded actuator a its scale."""
     n = len(readings)
-    dev = commands - float(commands.mean())
+    mean_tau = float(commands.mean())
+    dev = commands - mean_tau
     spread = float(dev @ dev)
     if n < 3 or spread <= 0.0:
         return None
     a = float(dev @ readings) / spread
-    c = float(readings.mean()) - a * float(commands.mean())
+    c = float(readings.mean()) - a * mean_tau
     res = readings - a * commands - c
-    return (a, c) if float(res @ res) <= (n - 2) * (2.0 * noise) ** 2 else None
+    return (a, c) if float(res @ res) <= (n - 2) * (2.0 * theta0 / 3.0) ** 2 else None
 
 
 def observed_hold(e: Array, tau: Array, response: ChainResponse, n: int) -> float:

@@ -512,7 +512,7 @@ class FaultIsolator:
             return False
         win = lock_window(self._q_hist[:, j], self._n, self._n - s.lock_ticks - 1, s, self.dt)
         tau, theta0 = self._tau_hist[win[1], j], float(self._theta0[j])
-        line = constant_hold(self._r_hist[win[1], j] + tau, tau, theta0 / 3.0)
+        line = constant_hold(self._r_hist[win[1], j] + tau, tau, theta0)
         still = win[2] < s.lock_span and win[3] <= s.move_speed
         return still and line is not None and abs(line[0]) < s.free_scale and abs(line[1]) > theta0
 

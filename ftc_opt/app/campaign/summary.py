@@ -423,6 +423,12 @@ def _save(fig: Any, path: Path) -> Path:
 
 
 # ---------------------------------------------------------------------- the command
+def episode_lines(campaign_dir: Path) -> list[dict[str, Any]]:
+    """The lines of ``campaign_dir``'s ``episodes.jsonl`` (:func:`write_summary`), in order."""
+    text = (campaign_dir / "episodes.jsonl").read_text()
+    return [json.loads(x) for x in text.splitlines()]
+
+
 def write_summary(campaign_dir: Path, with_figures: bool = True) -> dict[str, Any]:
     """Summarise the episode files of ``campaign_dir``: ``summary.json``, ``tables.md``,
     ``episodes.jsonl`` (one compact line per episode, committed in place of the files) and the
