@@ -193,7 +193,7 @@ class EpisodeResult:
             path = path.with_name(path.name + ".npz")
         meta = jsonable({name: getattr(self, name) for name in META_FIELDS})
         k = len(self.joint_names)
-        arrays = {
+        arrays: dict[str, np.ndarray] = {
             c.name: np.full(c.shape(self.n_ticks, k), c.fill, dtype=c.dtype)
             if getattr(self, c.name) is None  # a column not recorded (tick_cpu_us, brake_torque)
             else getattr(self, c.name)
@@ -201,7 +201,11 @@ class EpisodeResult:
         }
         limits = {name: getattr(self, name) for name in LIMIT_ARRAYS}
         with atomic_open(path, "wb") as f:
-            np.savez_compressed(f, **limits, meta=np.array(json.dumps(meta)), **arrays)
+            # no object arrays (allow_pickle=False): the keyword also keeps the arrays' names
+            # from being read as savez_compressed's own parameters
+            np.savez_compressed(
+                f, allow_pickle=False, **limits, meta=np.array(json.dumps(meta)), **arrays
+            )
         return path
 
     @classmethod
@@ -210,7 +214,7 @@ class EpisodeResult:
         with np.load(Path(path), allow_pickle=False) as z:
             meta = json.loads(str(z["meta"]))
             shape = len(z["t"]), len(meta["joint_names"])
-            arrays = {  # a column missing from an older log is filled
+            arrays: dict[str, np.ndarray] = {  # a column missing from an older log is filled
                 c.name: z[c.name]
                 if c.name in z.files
                 else np.full(c.shape(*shape), c.fill, dtype=c.dtype)
