@@ -75,6 +75,10 @@ class RenderError(FtcError, RuntimeError):
     """No headless OpenGL context (EGL) could be created, or the video encoder is missing."""
 
 
+class HqpConfigError(FtcError, ValueError):
+    """Settings a hierarchical QP controller cannot build (the message names the valid ones)."""
+
+
 class MpcConfigError(FtcError, ValueError):
     """Invalid MPC settings: horizon, step, weights, solver options, reference timing."""
 

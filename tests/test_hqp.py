@@ -1072,14 +1072,17 @@ def test_reset_forgets_the_previous_episode_and_its_warm_up(shipped: str) -> Non
 def test_tick_bench_gives_every_variant_the_whole_path_in_turns() -> None:
     """``ftc-opt bench hqp``'s measurement (not its speed): every variant runs every tick of the
     path (the first 50 left out of the statistics), the default has two levels and the
-    three-level variant three, every tick solved; bad rounds or lengths are refused."""
+    three-level variant three, the compiled one two, every tick solved; bad rounds or lengths
+    are refused."""
     from ftc_opt.app.bench import bench_hqp_tick
 
-    data = bench_hqp_tick(robots=("panda",), backends=("proxsuite",), n=110, rounds=3)
+    data = bench_hqp_tick(
+        robots=("panda",), backends=("proxsuite",), n=110, rounds=3, assembly_mode="vm"
+    )
     entry = data["panda"]
     assert data["rounds"] == 3
-    assert set(entry) == {"proxsuite", "proxsuite_3levels", "components"}
-    for key, levels in (("proxsuite", 2), ("proxsuite_3levels", 3)):
+    assert set(entry) == {"proxsuite", "proxsuite_3levels", "proxsuite_compiled", "components"}
+    for key, levels in (("proxsuite", 2), ("proxsuite_3levels", 3), ("proxsuite_compiled", 2)):
         e = entry[key]
         assert e["n"] == 60 and e["levels"] == levels and e["success_rate"] == 1.0
         assert 0.0 < e["median_us"] <= e["p99_us"]

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from .. import atomic
+from ..compiled import Mode
 from ..errors import ShapeError
 from ..indices import GfsIndex
 from ..machine import machine_description
@@ -116,9 +117,12 @@ def bench_hqp_tick(
     backends: tuple[str, ...] | None = None,
     n: int = 2000,
     rounds: int = 5,
+    assembly_mode: Mode = "auto",
 ) -> dict[str, Any]:
     """Whole HQP tick: RobotState.update + HierarchicalQP.compute (bounds, GFS residual and
-    Jacobians, every level solved), per robot and QP backend, along a smooth path of states.
+    Jacobians, every level solved), per robot and QP backend, along a smooth path of states;
+    also ``proxsuite_3levels`` (a third, joint-damping level) and ``proxsuite_compiled``
+    (:class:`~ftc_opt.control.hqp.CompiledGfsHqp`, its assembly built in ``assembly_mode``).
 
     The variants take turns: the path is cut into ``rounds`` parts, and every variant runs one
     part before any runs the next (each keeping its own controller and warm starts along the
@@ -131,7 +135,7 @@ def bench_hqp_tick(
         raise ShapeError(f"rounds must be an int ≥ 1, got {rounds!r}")
     if isinstance(n, bool) or not isinstance(n, int) or n < max(51, rounds):
         raise ShapeError(f"n must be an int ≥ max(51, rounds) ticks, got {n!r}")
-    from ..control.hqp import HqpSettings, gfs_hqp
+    from ..control.hqp import CompiledGfsHqp, HqpSettings, gfs_hqp
     from ..model.selection import JointSelection
     from ..qp import available_backends
     from ..trajectories import Regulation
@@ -149,10 +153,15 @@ def bench_hqp_tick(
         # The same controller with a strict third (joint damping) level, the default before
         # results/tuning/hqp_campaign_unboxed: one QP more per tick.
         variants.append(("proxsuite_3levels", "proxsuite", HqpSettings(regularisation_level=True)))
-        ctrls = {}
+        ctrls: dict[str, Any] = {}
         for key, backend, settings in variants:
             ctrls[key] = gfs_hqp(robot, [1], settings, backend=backend, gfs_index=index)
-            ctrls[key].reset(robot.home)
+        # The default controller with its levels' data from one compiled function.
+        ctrls["proxsuite_compiled"] = CompiledGfsHqp(
+            robot, [1], HqpSettings(), gfs_index=index, mode=assembly_mode
+        )
+        for ctrl in ctrls.values():
+            ctrl.reset(robot.home)
         samples = {key: np.empty(len(states)) for key in ctrls}
         cpu_us = {key: np.empty(len(states)) for key in ctrls}
         qp_us = {key: np.empty(len(states)) for key in ctrls}

@@ -9,6 +9,8 @@
 ``osf_gfs``     [16]/[17], GFS gradient descent Γ_f = −k_𝓕 ∂𝓕/∂q − d q̇, exact gradient (compiled)
 ``osf_gfs_fd``  as ``osf_gfs`` with the paper's forward-difference gradient (Pinocchio, k + 1 evals)
 ``hqp_gfs``     :func:`~ftc_opt.control.hqp.gfs_hqp`: hand > GFS Gauss-Newton (joint-damped)
+``hqp_gfs_compiled`` ``hqp_gfs`` with its per-tick assembly compiled
+                (:class:`~ftc_opt.control.hqp.CompiledGfsHqp`); by name only
 ``mpc_gfs``     :class:`~ftc_opt.mpc.MpcController`: GfsMPC at 50 Hz over the 500 Hz HQP
 ``mpc_gfs_1s``  as ``mpc_gfs`` with a 1 s horizon (N = 20, Δt = 0.05 s); by name only
 ============== ===============================================================================
@@ -22,7 +24,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ..control.base import Controller, TaskGains
-from ..control.hqp import HqpSettings, gfs_hqp
+from ..control.hqp import CompiledGfsHqp, HqpSettings, gfs_hqp
 from ..control.osf import IndexGradient, NoSelfMotion, NullSpaceDamping, OsfController
 from ..errors import UnknownNameError
 from ..indices import FsIndex, GfsIndex
@@ -102,6 +104,15 @@ def _hqp_gfs(robot: RobotModel, anticipated: Sequence[str | int], g: MethodGains
     return gfs_hqp(robot, anticipated, g.hqp, gfs_index=index)
 
 
+def _hqp_gfs_compiled(
+    robot: RobotModel, anticipated: Sequence[str | int], g: MethodGains
+) -> Controller:
+    index = GfsIndex(robot, anticipated, dynamics=symbolic_dynamics(robot))
+    ctl = CompiledGfsHqp(robot, anticipated, g.hqp, gfs_index=index)
+    ctl.name = "hqp_gfs_compiled"
+    return ctl
+
+
 def _mpc(
     robot: RobotModel, anticipated: Sequence[str | int], g: MethodGains, **kw: Any
 ) -> Controller:
@@ -152,6 +163,9 @@ REGISTRY: tuple[Method, ...] = (
     # mpc_gfs with a 1 s horizon (N = 20 steps of 0.05 s); the 0.5 s default won on the tuning
     # campaign (results/tuning/mpc_campaign), this one holds the Panda's comparison failure
     Method("mpc_gfs_1s", _mpc_gfs_1s, "tab:pink", default=False),
+    # hqp_gfs, its levels from one compiled function (the same controller to the solver's
+    # tolerance; a faster tick)
+    Method("hqp_gfs_compiled", _hqp_gfs_compiled, "tab:brown", default=False),
 )
 """Every method: the only place a method's name, factory, colour and default membership live."""
 

@@ -27,6 +27,7 @@ from numpy.typing import ArrayLike, NDArray
 from ...compiled import FastFunction
 from ...errors import ShapeError
 from ...model.robot import RobotModel
+from ...model.selection import JointSelection
 from .tasks import TickContext
 
 Array = NDArray[np.float64]
@@ -265,8 +266,9 @@ class SelfMotionSpeedLimit(Limit):
     def bounds(self, ctx: TickContext) -> tuple[Array, Array]:
         return self._inf
 
-    def lower_level_bounds(self, ctx: TickContext) -> tuple[Array, Array] | None:
-        act = ctx.actuation
+    def speeds(self, act: JointSelection) -> Array:
+        """v_j of every joint under ``act`` (rad/s, a buffer valid until the next call):
+        ``speed``, at most ``failure_speed`` on the anticipated, failed and degraded joints."""
         v = self._v
         if act.failed or act.scale:
             v = self._v_now
@@ -276,6 +278,11 @@ class SelfMotionSpeedLimit(Limit):
             if act.scale:
                 weak = act.torque_scale < 1.0
                 v[weak] = np.minimum(v[weak], self.failure_speed)
+        return v
+
+    def lower_level_bounds(self, ctx: TickContext) -> tuple[Array, Array] | None:
+        act = ctx.actuation
+        v = self.speeds(act)
         qd = ctx.state.qd
         inv_dt = 1.0 / self.dt
         np.maximum((v - qd) * inv_dt, -self.deceleration, out=self._ub)

@@ -251,10 +251,7 @@ class HierarchicalQP(Controller):
         self.torque_scale = np.ones(k)
         self._tau_lim = robot.tau_max.copy()
         self._tau_lim_base = robot.tau_max.copy()
-        self._lb = np.zeros(k)
-        self._ub = np.zeros(k)
-        self._lb_low = np.zeros(k)
-        self._ub_low = np.zeros(k)
+        self._lb, self._ub, self._lb_low, self._ub_low = (np.zeros(k) for _ in range(4))
         self._eye = np.eye(k)
         self._scratch = RobotState(robot)  # the state of warm_up's throwaway tick
         self.last_result: HqpResult | None = None
@@ -396,16 +393,20 @@ class HierarchicalQP(Controller):
         res = LevelResult("fallback", sol.found, sol.code, math.nan, sol.iterations, sol.solve_us)
         return (sol.z.copy() if sol.found else None), res
 
-    def solve(self, st: RobotState, xdd_star: Array, actuation: JointSelection) -> HqpResult:
-        """Solve every level at the current state; never raises (see the module docstring)."""
+    def solve(
+        self, st: RobotState, xdd_star: Array, actuation: JointSelection, budget: int | None = None
+    ) -> HqpResult:
+        """Solve every level at the current state; never raises (see the module docstring).
+        ``budget``: this tick's iteration budget (default ``iteration_budget``, at least 1)."""
         t0 = time.perf_counter_ns()
-        self._remaining = self.iteration_budget  # shared by every solve of the tick
+        total = self.iteration_budget if budget is None else max(1, int(budget))
+        self._remaining = total  # shared by every solve of the tick
         model, held = self.held.model(actuation, st)
         res = self._solve(st, xdd_star, model, held, t0)
         if held and not res.found:  # the held model failed: the free one (no fallback before)
             res = self._solve(st, xdd_star, actuation, (), t0)
         fallback = sum(lv.iterations for lv in res.levels if lv.name == "fallback")
-        res.iterations = self.iteration_budget - self._remaining + fallback
+        res.iterations = total - self._remaining + fallback
         return res
 
     def _solve(
@@ -449,8 +450,7 @@ class HierarchicalQP(Controller):
                 lb, ub, slack = self.limit_relaxation(ctx, lb, ub)
                 _, sol = self._solve_level(i, ctx, terms, kept, lb, ub)
             if not sol.found and i == 0 and sol.code is QpStatus.MAX_ITER:
-                # A least-squares level with a near-singular Hessian (JᵀJ + μ₁ I, μ₁ tiny) can
-                # stall the solver: retry once with a damped least squares (μ = retry_damping).
+                # a near-singular JᵀJ + μ₁ I can stall the solver: retry once, damped
                 damped = [*terms, TaskTerms(np.zeros((0, k)), np.zeros(0), mu=self.retry_damping)]
                 _, sol = self._solve_level(i, ctx, damped, kept, lb, ub)
             name = self.level_names[i]

@@ -1,0 +1,208 @@
+"""CompiledGfsHqp: the ``hqp_gfs`` levels from one CasADi function, against the generic
+HierarchicalQP built by gfs_hqp (whose levels test_hqp.py checks against Pinocchio, finite
+differences and independent solves). The assembly runs on CasADi's virtual machine here (the
+C build of the same function is what ftc-opt bench hqp times)."""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from typing import Any
+
+import numpy as np
+import pytest
+from conftest import SHIPPED, gfs, random_states, robot
+
+from ftc_opt.control.hqp import (
+    CompiledGfsHqp,
+    HierarchicalQP,
+    HqpSettings,
+    HqpStatus,
+    gfs_hqp,
+)
+from ftc_opt.control.hqp.compiled_gfs import UNSUPPORTED
+from ftc_opt.errors import FtcError, HqpConfigError
+from ftc_opt.model.selection import JointSelection
+from ftc_opt.model.state import RobotState
+from ftc_opt.qp import QpProblem
+from ftc_opt.sim.schedule import FailureSchedule
+from ftc_opt.simulation import hand_position, run_episode
+from ftc_opt.trajectories import Regulation
+
+ANTICIPATED = (1,)
+FIELDS = ("H", "g", "A", "b", "C", "l", "u", "lb", "ub")
+
+
+def _pair(name: str, settings: HqpSettings | None = None) -> tuple[HierarchicalQP, CompiledGfsHqp]:
+    r = robot(name)
+    index = gfs(name, ANTICIPATED)
+    s = settings or HqpSettings()
+    generic = gfs_hqp(r, ANTICIPATED, s, gfs_index=index)
+    fast = CompiledGfsHqp(r, ANTICIPATED, s, gfs_index=index, mode="vm")
+    generic.reset(r.home)
+    fast.reset(r.home)
+    return generic, fast
+
+
+def _actuations(k: int) -> dict[str, JointSelection]:
+    weak = tuple(0.4 if i == 3 else 1.0 for i in range(k))
+    return {
+        "full": JointSelection.full(k),
+        "free": JointSelection(k, (1,)),
+        "locked": JointSelection(k, (1,), locked=(1,)),
+        "degraded": JointSelection(k, (2,), scale=weak),
+        "free_and_locked": JointSelection(k, (1, 4), locked=(4,)),
+    }
+
+
+def _spy(generic: HierarchicalQP) -> list[QpProblem]:
+    """Record a copy of every level QP the generic controller solves."""
+    seen: list[QpProblem] = []
+    original = generic._solve_level
+
+    def spy(*args: Any, **kwargs: Any) -> Any:
+        prob, sol = original(*args, **kwargs)
+        seen.append(copy.deepcopy(prob))
+        return prob, sol
+
+    generic._solve_level = spy  # type: ignore[method-assign]
+    return seen
+
+
+@pytest.mark.parametrize("shipped", SHIPPED)
+@pytest.mark.parametrize("case", list(_actuations(7)))
+def test_levels_are_the_generic_levels(shipped: str, case: str) -> None:
+    """On random states, both levels' QPs (costs, the failed joints' equalities, the kept hand
+    optimum, torque rows, boxes) are those the generic controller solves, and so are the
+    commands (to the solvers' tolerance).
+
+    Both controllers are reset before each state, so that both solvers start cold: the hand
+    level's optimum is unique only through its 10⁻¹⁰ damping, below the solver's tolerance, so
+    its null-space part depends on the warm start, and where the GFS level's box is widened to
+    contain it and binds, so does the command."""
+    generic, fast = _pair(shipped)
+    act = _actuations(fast.k)[case]
+    seen = _spy(generic)
+    r = robot(shipped)
+    st = RobotState(r)
+    compared = 0
+    for q, qd, xdd in random_states(shipped, 12, seed=11):
+        generic.reset(r.home)
+        fast.reset(r.home)
+        seen.clear()
+        st.update(q, 0.3 * qd)
+        ref = generic.solve(st, xdd, act)
+        res = fast.solve(st, xdd, act)
+        # a hand level at the edge of feasibility may need a (10⁻⁸) relaxed box in one path
+        # and not in the other, whose data round differently: both found, the same command
+        assert res.found == ref.found and res.fallback_level == ref.fallback_level
+        np.testing.assert_allclose(res.tau, ref.tau, atol=1e-6 * (1 + np.abs(ref.tau).max()))
+        assert np.all(res.tau[list(act.failed)] == 0.0)
+        if not (ref.status is res.status is HqpStatus.SOLVED):
+            continue  # a relaxed box, or a tick the fast path handed to the generic one
+        assert len(seen) == 2
+        sx = fast._structure(act)
+        for level, (mine, theirs) in enumerate(zip((sx.p0, sx.p1), seen, strict=True)):
+            for f in FIELDS:
+                a, b = getattr(mine, f), getattr(theirs, f)
+                scale = 1.0 + np.abs(b[np.isfinite(b)]).max(initial=0.0)
+                # the GFS level's kept J q̈₀ and box widened to q̈₀ hold each path's own hand
+                # solution, equal to the solver's tolerance (10⁻⁷)
+                tol = 1e-6 if level == 1 and f in ("b", "lb", "ub") else 1e-9
+                np.testing.assert_allclose(a, b, atol=tol * scale, rtol=0, err_msg=f)
+        for lv, lv_ref in zip(res.levels, ref.levels, strict=True):
+            assert lv.name == lv_ref.name and lv.found
+            assert lv.residual == pytest.approx(lv_ref.residual, rel=1e-5, abs=1e-7)
+        compared += 1
+    assert compared >= 6  # not vacuous
+
+
+def test_ticks_it_does_not_cover_are_the_generic_controllers() -> None:
+    """A NaN reference (task fallback), a torque demand (the probe) and a state past a limit at
+    speed (the box is relaxed): the fast path hands these ticks to the generic controller, so
+    statuses, slack, demand and command are the generic's."""
+    generic, fast = _pair("panda")
+    r = robot("panda")
+    k = r.nq
+    act = JointSelection(k, (1,))
+    st = RobotState(r).update(r.home, np.linspace(-0.3, 0.3, k))
+    nan = np.full(3, np.nan)
+    ref, res = generic.solve(st, nan, act), fast.solve(st, nan, act)
+    assert res.status is ref.status is HqpStatus.TASK_FALLBACK
+    np.testing.assert_allclose(res.tau, ref.tau, atol=1e-9)
+    assert res.tau[1] == 0.0
+
+    xdd = np.array([0.3, -0.2, 0.1])
+    for ctrl in (generic, fast):
+        ctrl.set_torque_demand(3, 2.0)
+    ref, res = generic.solve(st, xdd, act), fast.solve(st, xdd, act)
+    assert res.demand_met is not None and res.demand_met == ref.demand_met
+    np.testing.assert_allclose(res.tau, ref.tau, atol=1e-9)
+    for ctrl in (generic, fast):
+        ctrl.set_torque_demand(None)
+
+    q = r.q_max.copy() + 0.05  # past every upper limit, still moving up
+    q[3] = r.q_max[3] + 0.05
+    st.update(q, np.full(k, 2.0))
+    ref, res = generic.solve(st, xdd, act), fast.solve(st, xdd, act)
+    assert ref.limit_slack > 0.0
+    assert res.status is ref.status and res.limit_slack == pytest.approx(ref.limit_slack)
+    np.testing.assert_allclose(res.tau, ref.tau, atol=1e-6 * (1 + np.abs(ref.tau).max()))
+
+
+def test_a_gfs_level_that_is_not_finite_keeps_the_hand_level() -> None:
+    """At the humanoid arm's stretched posture (q = 0) the GFS residual is NaN (Λ does not
+    exist): both controllers keep the hand level's solution and say that the GFS level fell
+    back."""
+    generic, fast = _pair("humanoid_arm")
+    r = robot("humanoid_arm")
+    k = r.nq
+    st = RobotState(r).update(np.zeros(k), np.zeros(k))
+    act = JointSelection.full(k)
+    xdd = np.array([0.1, 0.0, 0.0])
+    ref, res = generic.solve(st, xdd, act), fast.solve(st, xdd, act)
+    assert ref.status is HqpStatus.LOWER_LEVEL_FALLBACK and ref.fallback_level == "gfs"
+    assert res.status is ref.status and res.fallback_level == "gfs"
+    np.testing.assert_allclose(res.tau, ref.tau, atol=1e-6 * (1 + np.abs(ref.tau).max()))
+
+
+def test_torque_scale_reaches_both_paths() -> None:
+    generic, fast = _pair("humanoid_arm")
+    r = robot("humanoid_arm")
+    scale = np.linspace(0.3, 1.0, r.nq)
+    generic.set_torque_scale(scale)
+    fast.set_torque_scale(scale)
+    np.testing.assert_array_equal(fast.torque_scale, scale)
+    st = RobotState(r)
+    act = JointSelection(r.nq, (1,))
+    for q, qd, xdd in random_states("humanoid_arm", 4, seed=2):
+        st.update(q, 0.3 * qd)
+        ref, res = generic.solve(st, 5 * xdd, act), fast.solve(st, 5 * xdd, act)
+        assert np.all(np.abs(res.tau) <= scale * r.tau_max + 1e-12)
+        np.testing.assert_allclose(res.tau, ref.tau, atol=1e-6 * (1 + np.abs(ref.tau).max()))
+
+
+@pytest.mark.parametrize("name", sorted(UNSUPPORTED))
+def test_settings_it_does_not_build_are_refused(name: str) -> None:
+    value = {"gfs_level": False, "regularisation_level": True, "speed_barrier": 2.0}.get(name, 1.0)
+    s = dataclasses.replace(HqpSettings(), **{name: value})
+    with pytest.raises(HqpConfigError, match=name) as err:
+        CompiledGfsHqp(robot("panda"), ANTICIPATED, s, gfs_index=gfs("panda", ANTICIPATED))
+    assert isinstance(err.value, FtcError) and "gfs_hqp" in str(err.value)
+
+
+def test_an_episode_with_a_failure_matches_the_generic_controllers() -> None:
+    """Humanoid arm in MuJoCo, joint 1 free-swinging at 0.2 s: both controllers complete the
+    episode with the same hand error (their commands differ by rounding only)."""
+    r = robot("humanoid_arm")
+    index = gfs("humanoid_arm", ANTICIPATED)
+    x0 = hand_position(r, r.home)
+    sched = FailureSchedule.single(r, [r.joint_names[1]], 0.2)
+    logs = []
+    for ctrl in _pair("humanoid_arm"):
+        log = run_episode(r, ctrl, Regulation(x0), sched, 0.6, gfs_index=index, progress=False)
+        assert log.completed, log.halt
+        assert np.all(log.tau_cmd[log.t >= 0.2 + 1e-9, 1] == 0.0)
+        logs.append(log)
+    err = [np.linalg.norm(log.x - log.x_d, axis=1) for log in logs]
+    np.testing.assert_allclose(err[1], err[0], atol=1e-6)
