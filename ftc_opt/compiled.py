@@ -44,7 +44,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import CompilationError
+from .errors import CompilationError, ShapeError
 
 Mode = Literal["auto", "c", "vm"]
 
@@ -239,6 +239,29 @@ class FastFunction:
         self._dense_out = all(fun.nnz_out(i) == fun.numel_out(i) for i in range(fun.n_out()))
         if not self._dense_out:
             raise ValueError(f"outputs of {self.name} must be dense (wrap with ca.densify)")
+
+    def share_input(self, i: int, array: NDArray[np.float64]) -> None:
+        """Read input ``i`` from ``array`` itself from now on, not from a copy: a float64 vector
+        of the input's size, or a Fortran-ordered matrix of its shape (CasADi's column-major
+        order; e.g. an output of another FastFunction, which is one). Then ``inputs[i]`` is a
+        flat view of ``array``, which this object keeps alive."""
+        shape = self.function.size_in(i)
+        if isinstance(array, np.ndarray) and array.dtype == np.float64:
+            if array.ndim == 2 and array.shape == shape and array.flags.f_contiguous:
+                flat = array.ravel(order="F")
+            elif array.ndim == 1 and array.size == shape[0] * shape[1] and array.flags.contiguous:
+                flat = array
+            else:
+                flat = None
+            if flat is not None and np.shares_memory(flat, array):
+                self._buf.set_arg(i, memoryview(flat))  # type: ignore[call-arg,arg-type]
+                self.inputs[i] = flat
+                return
+        got = (type(array).__name__, getattr(array, "dtype", None), getattr(array, "shape", None))
+        raise ShapeError(
+            f"input {i} of {self.name} can share a float64 vector of {shape[0] * shape[1]} or a "
+            f"Fortran-ordered {shape[0]}x{shape[1]} float64 matrix, got {got}"
+        )
 
     def __call__(self, *args: NDArray[np.float64]) -> list[NDArray[np.float64]]:
         """Copy ``args`` into the input buffers, evaluate, return the output arrays."""

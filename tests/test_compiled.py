@@ -190,3 +190,28 @@ def test_library_name_follows_the_content(tmp_path: Path, monkeypatch: pytest.Mo
     assert a != b and a.name.startswith("same_name_") and b.name.startswith("same_name_")
     assert a == library_path(ca.Function("same_name", [x], [ca.sin(x)]))
     assert library_path(ca.Function("same_name", [x], [ca.sin(x)]), ("-O1",)) != a
+
+
+def test_a_shared_input_is_read_in_place() -> None:
+    """FastFunction.share_input: the function reads another function's output buffer as it is
+    at each call (a matrix in CasADi's column-major order), and refuses arrays it cannot read
+    in place."""
+    from ftc_opt.compiled import FastFunction
+    from ftc_opt.errors import ShapeError
+
+    x = ca.SX.sym("x", 2)
+    producer = FastFunction(ca.Function("p", [x], [ca.vertcat(ca.horzcat(x[0], 2 * x[1]),
+                                                             ca.horzcat(3.0, x[0] * x[1]))]),
+                            "vm")  # fmt: skip
+    M, v = ca.SX.sym("M", 2, 2), ca.SX.sym("v", 2)
+    consumer = FastFunction(ca.Function("c", [M, v], [ca.mtimes(M, v)]), "vm")
+    consumer.share_input(0, producer.outputs[0])
+    consumer.inputs[1][:] = [1.0, -1.0]
+    for a, b in ((1.0, 2.0), (-0.5, 4.0)):
+        (P,) = producer(np.array([a, b]))
+        (out,) = consumer.evaluate()
+        np.testing.assert_allclose(out, np.array([[a, 2 * b], [3.0, a * b]]) @ [1.0, -1.0])
+        np.testing.assert_array_equal(P, [[a, 2 * b], [3.0, a * b]])
+    for bad in (np.zeros((2, 2)), np.zeros(3), np.zeros((2, 2), dtype=np.float32), [0.0] * 4):
+        with pytest.raises(ShapeError, match="input 0 of c"):
+            consumer.share_input(0, bad)  # type: ignore[arg-type]

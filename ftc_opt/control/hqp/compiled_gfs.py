@@ -3,10 +3,11 @@
 The generic :class:`~.solver.HierarchicalQP` builds each level from its tasks' terms and its
 limits' boxes in Python and NumPy, around three compiled pieces (Pinocchio, the GFS Jacobians,
 the QP solver); for the default preset that glue is most of the tick (docs/timing.md). Here one
-CasADi function, generated as C, maps the tick's inputs to the data of both levels:
+small CasADi function, generated as C, maps the tick's inputs to the data of both levels:
 
-    inputs   q, q̇, ẍ* and, from :class:`~ftc_opt.model.state.RobotState`, J and J̇q̇;
-             per actuation, the self-motion speed bounds v and the joints the limit box covers
+    inputs   q, q̇, ẍ*; from :class:`~ftc_opt.model.state.RobotState`, J and J̇q̇; from the GFS
+             index's compiled function (read in place), ẍ_f, D_q and D_q̇; per actuation, the
+             self-motion speed bounds v and the joints the limit box covers
     hand     H₀ = JᵀJ + μ₁ I,  g₀ = −Jᵀ(ẍ* − J̇q̇) − μ₁ r,  r = −K_d q̇
     GFS      G = W^½ᵀ(½ T_p² D_q + T_p D_q̇),  c = −W^½ᵀ(α ẍ_f + T_p D_q q̇),
              μ = μ_G max(‖G‖²_F, 10⁻¹²),  H₁ = GᵀG + μ I,  g₁ = −Gᵀc − μ r
@@ -36,6 +37,7 @@ bound on a tick's iterations are the generic controller's.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import math
 import time
 from collections.abc import Iterable
@@ -89,26 +91,24 @@ def check_supported(settings: HqpSettings) -> None:
 
 
 def assembly_function(robot: RobotModel, s: HqpSettings, index: GfsIndex) -> ca.Function:
-    """The symbolic assembly of both levels (module docstring): inputs (q, q̇, ẍ*, J, J̇q̇, v,
-    covered), outputs ``level0`` = [vec H₀; g₀; ẍ* − J̇q̇], ``level1`` = [vec H₁; g₁;
-    vec G; c], ``lb`` = [lb₀; lb₁], ``ub`` = [ub₀; ub₁] (vec: column-major)."""
-    k = robot.nq
-    dyn = index.dynamics
-    q, qd = dyn.q, dyn.qd
-    xdd = ca.SX.sym("xdd", 3)
+    """The symbolic assembly of both levels (module docstring): inputs (q, q̇, ẍ*, J, J̇q̇, ẍ_f,
+    D_q, D_q̇, v, covered), outputs ``level0`` = [vec H₀; g₀; ẍ* − J̇q̇], ``level1`` = [vec H₁;
+    g₁; vec G; c], ``lb`` = [lb₀; lb₁], ``ub`` = [ub₀; ub₁] (vec: column-major). Its size does
+    not grow with the GFS's expressions, which stay in the index's own compiled function."""
+    k, m = robot.nq, index.residual_size
+    q, qd, xdd = ca.SX.sym("q", k), ca.SX.sym("qd", k), ca.SX.sym("xdd", 3)
     J, Jdqd = ca.SX.sym("J", 3, k), ca.SX.sym("Jdqd", 3)
+    r, Dq, Dqd = ca.SX.sym("r", m), ca.SX.sym("Dq", m, k), ca.SX.sym("Dqd", m, k)
     v, covered = ca.SX.sym("v", k), ca.SX.sym("covered", k)
     eye = ca.DM.eye(k)
     r_mu = -s.damping * qd
     d0 = xdd - Jdqd
     H0 = ca.mtimes(J.T, J) + s.task_levenberg * eye
     g0 = -ca.mtimes(J.T, d0) - s.task_levenberg * r_mu
-    r = index.residual_expression(q, qd, xdd)
-    Dq, Dqd = ca.jacobian(r, q), ca.jacobian(r, qd)
     T = s.preview_time
     G = 0.5 * T * T * Dq + T * Dqd
     c = -(s.gfs_reduction * r + T * ca.mtimes(Dq, qd))
-    if not np.array_equal(index.W, np.eye(index.residual_size)):
+    if not np.array_equal(index.W, np.eye(m)):
         w, V = np.linalg.eigh(index.W)
         W_half = ca.DM(V * np.sqrt(np.maximum(w, 0.0)))  # W = R Rᵀ, as GfsTask
         G, c = ca.mtimes(W_half.T, G), ca.mtimes(W_half.T, c)
@@ -119,8 +119,8 @@ def assembly_function(robot: RobotModel, s: HqpSettings, index: GfsIndex) -> ca.
     a = ca.DM(np.full(k, s.brake_acceleration))
     dt = s.limit_dt
     box = [
-        _limit_bounds(q, qd, q_min, q_max, v_max, a, dt, m, _CasadiOps)
-        for m in (s.limit_margin, max(s.self_motion_margin, s.limit_margin))
+        _limit_bounds(q, qd, q_min, q_max, v_max, a, dt, margin, _CasadiOps)
+        for margin in (s.limit_margin, max(s.self_motion_margin, s.limit_margin))
     ]
     inf = ca.DM(np.full(k, np.inf))
     on = covered > 0.5
@@ -136,11 +136,17 @@ def assembly_function(robot: RobotModel, s: HqpSettings, index: GfsIndex) -> ca.
         ca.vertcat(lb0, lb1),
         ca.vertcat(ub0, ub1),
     ]
+    # The name must be a function of the content only (it names the C symbol and the cache
+    # file), as in limits._bounds_function.
+    digest = hashlib.sha256(robot.name.encode())
+    for x in (robot.q_min, robot.q_max, robot.v_max, index.W):
+        digest.update(np.ascontiguousarray(x, dtype="<f8").tobytes())
+    digest.update(repr(dataclasses.astuple(s)).encode())
     return ca.Function(
-        f"{index._fast.name}_hqp_assembly",
-        [q, qd, xdd, J, Jdqd, v, covered],
+        f"hqp_gfs_assembly_{robot.name}_{digest.hexdigest()[:12]}",
+        [q, qd, xdd, J, Jdqd, r, Dq, Dqd, v, covered],
         [ca.densify(o) for o in outs],
-        ["q", "qd", "xdd", "J", "Jdqd", "v", "covered"],
+        ["q", "qd", "xdd", "J", "Jdqd", "r", "Dq", "Dqd", "v", "covered"],
         ["level0", "level1", "lb", "ub"],
     )
 
@@ -193,9 +199,16 @@ class CompiledGfsHqp(Controller):
         self.backend_name = backend
         speed = [lim for lim in self.generic.limits if isinstance(lim, SelfMotionSpeedLimit)]
         self._speed = speed[0] if speed else None
+        self.index = index
         self._fun = FastFunction(assembly_function(robot, s, index), mode)
         k, m = self.k, index.residual_size
-        self._q, self._qd, self._xdd, J, self._Jdqd, self._v_in, self._covered_in = self._fun.inputs
+        # the GFS terms are read from the index's own output buffers (no copy)
+        z = np.zeros(k)
+        for i, out in enumerate(index.residual_and_jacobians(z, z, np.zeros(3))[:3], start=5):
+            self._fun.share_input(i, out)
+        ins = self._fun.inputs
+        self._q, self._qd, self._xdd, J, self._Jdqd = ins[:5]
+        self._v_in, self._covered_in = ins[8:]
         self._J = J.reshape(k, 3)  # J's column-major buffer, seen as Jᵀ
         self._level0, self._level1, lb, ub = self._fun.outputs
         kk = k * k
@@ -293,6 +306,7 @@ class CompiledGfsHqp(Controller):
         self._xdd[:] = xdd_star
         np.copyto(self._J, st.J.T)
         self._Jdqd[:] = st.Jdqd
+        self.index.residual_and_jacobians(st.q, st.qd, xdd_star)  # into the shared inputs
         if sx is not self._inputs_of:  # the inputs an actuation fixes
             self._v_in[:] = sx.v
             self._covered_in[:] = sx.covered
