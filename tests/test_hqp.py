@@ -12,12 +12,9 @@ the library must reproduce it.
 
 from __future__ import annotations
 
-import copy
 import warnings
 from ctypes import c_int
 from dataclasses import dataclass, replace
-from pathlib import Path
-from typing import Any
 
 import daqp
 import numpy as np
@@ -45,7 +42,7 @@ from ftc_opt.errors import ShapeError
 from ftc_opt.indices import GfsIndex
 from ftc_opt.model.selection import JointSelection
 from ftc_opt.model.state import RobotState
-from ftc_opt.qp import ProxsuiteBackend, QpProblem, available_backends
+from ftc_opt.qp import ProxsuiteBackend, available_backends
 from ftc_opt.simulation import hand_position, run_episode
 from ftc_opt.trajectories import Regulation
 
@@ -1107,49 +1104,3 @@ def test_bench_table_shows_cpu_columns_only_for_files_that_have_them() -> None:
     )
     assert "| panda | proxsuite | 10.0 µs | 30.0 µs | 9.0 µs | 20.0 µs |" in new
     assert "| panda | component: terms | 10.0 µs | 30.0 µs | – | – |" in new
-
-
-def test_compiled_tick_experiment_builds_the_library_tick() -> None:
-    """experiments/bench_compiled_tick.py times a tick whose QP data come from one CasADi
-    function; it is a measurement only if that tick is the library's: its two levels' data and
-    its torques agree with HierarchicalQP's along the bench's path (CasADi's VM here)."""
-    import importlib.util
-
-    from ftc_opt.app.bench import _path_states
-    from ftc_opt.control.hqp import HqpSettings, gfs_hqp
-    from ftc_opt.trajectories import Regulation
-
-    path = Path(__file__).resolve().parents[1] / "experiments" / "bench_compiled_tick.py"
-    spec = importlib.util.spec_from_file_location("bench_compiled_tick", path)
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    r = robot("humanoid_arm")
-    k = r.nq
-    s = HqpSettings()
-    st = RobotState(r)
-    index = GfsIndex(r, mod.ANTICIPATED)
-    ref = Regulation(st.update(r.home, np.zeros(k)).x + 0.005)(0.0)
-    lib = gfs_hqp(r, mod.ANTICIPATED, s, gfs_index=index)
-    lib.reset(r.home)
-    comp = mod.CompiledTick(r, s, index, mode="vm")
-    problems: list[QpProblem] = []
-    original = lib._solve_level
-
-    def spy(*args: Any, **kwargs: Any) -> Any:
-        prob, sol = original(*args, **kwargs)
-        problems.append(copy.deepcopy(prob))
-        return prob, sol
-
-    lib._solve_level = spy  # type: ignore[method-assign]
-    for q, qd in _path_states(k, r.home, 6)[1:]:
-        problems.clear()
-        st.update(q, qd)
-        tau_lib = lib.compute(st, ref, JointSelection.full(k), 0.0).copy()
-        tau = comp.tick(q, qd, ref.x)
-        assert len(problems) == 2
-        for mine, theirs in zip((comp.p0, comp.p1), problems, strict=True):
-            for f in ("H", "g", "A", "b", "C", "l", "u", "lb", "ub"):
-                np.testing.assert_allclose(getattr(mine, f), getattr(theirs, f), atol=1e-9)
-        np.testing.assert_allclose(tau, tau_lib, atol=1e-5)
-    assert comp.found == 5

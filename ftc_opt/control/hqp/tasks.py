@@ -72,8 +72,10 @@ class Task(ABC):
 
 class HandTask(Task):
     """Hand acceleration: ‖J q̈ − (ẍ* − J̇q̇)‖², with a vanishing damping μ ‖q̈ + K_d q̇‖² that
-    makes the least-squares solution unique (the least-effort one), so that the levels below
-    see a solver-independent optimum."""
+    makes the least-squares solution unique (the least-effort one) in exact arithmetic. At the
+    solver's tolerance a μ of 10⁻¹⁰ leaves the solution's null-space part unresolved: it
+    depends on the solver's warm start, and so does the command where the level below widens
+    its box to contain that solution and the widening binds (tests/test_hqp_compiled.py)."""
 
     name = "hand"
 
