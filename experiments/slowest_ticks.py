@@ -27,7 +27,7 @@ from ftc_opt.app.campaign.episode import ScenarioRun, campaign_robot
 from ftc_opt.app.methods import make_controller
 from ftc_opt.app.provenance import provenance
 from ftc_opt.campaign.distribution import Scenario
-from ftc_opt.control.hqp import HierarchicalQP, HqpResult
+from ftc_opt.control.hqp import CompiledGfsHqp, HierarchicalQP, HqpResult
 from ftc_opt.machine import machine_description
 
 
@@ -42,7 +42,9 @@ def replay(record: dict[str, Any]) -> dict[str, Any]:
 
     def logged(*args: Any) -> Any:
         out = compute(*args)
-        results.append(ctrl.last_result if isinstance(ctrl, HierarchicalQP) else None)
+        results.append(
+            ctrl.last_result if isinstance(ctrl, HierarchicalQP | CompiledGfsHqp) else None
+        )
         return out
 
     ctrl.compute = logged  # type: ignore[method-assign]

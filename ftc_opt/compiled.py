@@ -244,7 +244,9 @@ class FastFunction:
         """Read input ``i`` from ``array`` itself from now on, not from a copy: a float64 vector
         of the input's size, or a Fortran-ordered matrix of its shape (CasADi's column-major
         order; e.g. an output of another FastFunction, which is one). Then ``inputs[i]`` is a
-        flat view of ``array``, which this object keeps alive."""
+        flat view of ``array``, which this object keeps alive. Fill a shared input through its
+        owner, and evaluate with :meth:`evaluate`: :meth:`__call__` copies its arguments into
+        the inputs, and so would write into ``array``."""
         shape = self.function.size_in(i)
         if isinstance(array, np.ndarray) and array.dtype == np.float64:
             if array.ndim == 2 and array.shape == shape and array.flags.f_contiguous:
@@ -253,7 +255,7 @@ class FastFunction:
                 flat = array
             else:
                 flat = None
-            if flat is not None and np.shares_memory(flat, array):
+            if flat is not None:
                 self._buf.set_arg(i, memoryview(flat))  # type: ignore[call-arg,arg-type]
                 self.inputs[i] = flat
                 return

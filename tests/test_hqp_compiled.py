@@ -182,6 +182,76 @@ def test_torque_scale_reaches_both_paths() -> None:
         np.testing.assert_allclose(res.tau, ref.tau, atol=1e-6 * (1 + np.abs(ref.tau).max()))
 
 
+@pytest.mark.parametrize("shipped", SHIPPED)
+def test_along_a_path_warm_started_it_commands_what_the_generic_does(shipped: str) -> None:
+    """Without resets: both controllers warm-started by their own previous ticks along a smooth
+    path of states, the actuation switching every 100 ticks (every joint, joint 1 free, locked,
+    joint 2 free with joint 3 degraded). The same history gives the same statuses and the same
+    commands to the solvers' tolerance."""
+    generic, fast = _pair(shipped)
+    r = robot(shipped)
+    k = r.nq
+    acts = list(_actuations(k).values())[:4]
+    st = RobotState(r)
+    ref = Regulation(st.update(r.home, np.zeros(k)).x + 0.01)(0.0)
+    t = np.arange(400) * 0.002
+    w = np.linspace(0.5, 1.5, k)
+    for i, ti in enumerate(t):
+        act = acts[(i // 100) % len(acts)]
+        st.update(r.home + 0.1 * np.sin(w * ti), 0.1 * w * np.cos(w * ti))
+        expected = generic.compute(st, ref, act, ti).copy()
+        got = fast.compute(st, ref, act, ti)
+        assert fast.last_result is not None and generic.last_result is not None
+        assert fast.last_result.status is generic.last_result.status
+        np.testing.assert_allclose(got, expected, atol=1e-7 * (1 + np.abs(expected).max()))
+
+
+@pytest.mark.parametrize("budget", [1, 30, 800])
+def test_a_small_iteration_budget_ends_the_tick_as_the_generic_one(budget: int) -> None:
+    """With 1 or 30 iterations per tick the hand level or the GFS level runs out (task fallback,
+    lower-level fallback), with 800 both are solved: the fast path reports the generic's status
+    and command, a finite torque within limits and zero at the free joint, and uses at most
+    one proxsuite outer iteration (max_iter_in + 1 inner ones) more than the generic (its own
+    hand solve before it hands the tick over)."""
+    s = HqpSettings(iteration_budget=budget)
+    generic, fast = _pair("panda", s)
+    r = robot("panda")
+    st = RobotState(r)
+    act = JointSelection(r.nq, (1,))
+    statuses = set()
+    for q, qd, xdd in random_states("panda", 5, seed=3):
+        st.update(q, 0.3 * qd)
+        ref, res = generic.solve(st, xdd, act), fast.solve(st, xdd, act)
+        statuses.add(ref.status)
+        assert res.status is ref.status and res.fallback_level == ref.fallback_level
+        np.testing.assert_allclose(res.tau, ref.tau, atol=1e-6 * (1 + np.abs(ref.tau).max()))
+        assert np.isfinite(res.tau).all() and res.tau[1] == 0.0
+        assert np.all(np.abs(res.tau) <= r.tau_max)
+        assert res.iterations <= ref.iterations + 16
+    expected = {1: {HqpStatus.TASK_FALLBACK}, 800: {HqpStatus.SOLVED}}
+    assert statuses == expected.get(budget, statuses)
+    assert budget != 30 or HqpStatus.LOWER_LEVEL_FALLBACK in statuses
+
+
+def test_a_budget_given_to_solve_is_the_settings_budget() -> None:
+    """HierarchicalQP.solve(..., budget=b), which the fast path uses to hand a tick over with
+    what is left, ends the tick as a controller whose iteration_budget is b does."""
+    r = robot("panda")
+    index = gfs("panda", ANTICIPATED)
+    st = RobotState(r)
+    act = JointSelection(r.nq, (1,))
+    for b in (1, 30):
+        small = gfs_hqp(r, ANTICIPATED, HqpSettings(iteration_budget=b), gfs_index=index)
+        default = gfs_hqp(r, ANTICIPATED, HqpSettings(), gfs_index=index)
+        for q, qd, xdd in random_states("panda", 3, seed=3):
+            small.reset(r.home)
+            default.reset(r.home)
+            st.update(q, 0.3 * qd)
+            ref, res = small.solve(st, xdd, act), default.solve(st, xdd, act, budget=b)
+            assert res.status is ref.status and res.iterations == ref.iterations
+            np.testing.assert_array_equal(res.tau, ref.tau)
+
+
 @pytest.mark.parametrize("name", sorted(UNSUPPORTED))
 def test_settings_it_does_not_build_are_refused(name: str) -> None:
     value = {"gfs_level": False, "regularisation_level": True, "speed_barrier": 2.0}.get(name, 1.0)

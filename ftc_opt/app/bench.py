@@ -135,7 +135,7 @@ def bench_hqp_tick(
         raise ShapeError(f"rounds must be an int ≥ 1, got {rounds!r}")
     if isinstance(n, bool) or not isinstance(n, int) or n < max(51, rounds):
         raise ShapeError(f"n must be an int ≥ max(51, rounds) ticks, got {n!r}")
-    from ..control.hqp import CompiledGfsHqp, HqpSettings, gfs_hqp
+    from ..control.hqp import CompiledGfsHqp, HierarchicalQP, HqpSettings, gfs_hqp
     from ..model.selection import JointSelection
     from ..qp import available_backends
     from ..trajectories import Regulation
@@ -153,13 +153,13 @@ def bench_hqp_tick(
         # The same controller with a strict third (joint damping) level, the default before
         # results/tuning/hqp_campaign_unboxed: one QP more per tick.
         variants.append(("proxsuite_3levels", "proxsuite", HqpSettings(regularisation_level=True)))
-        ctrls: dict[str, Any] = {}
+        ctrls: dict[str, HierarchicalQP | CompiledGfsHqp] = {}
         for key, backend, settings in variants:
             ctrls[key] = gfs_hqp(robot, [1], settings, backend=backend, gfs_index=index)
-        # The default controller with its levels' data from one compiled function.
-        ctrls["proxsuite_compiled"] = CompiledGfsHqp(
-            robot, [1], HqpSettings(), gfs_index=index, mode=assembly_mode
-        )
+        if "proxsuite" in ctrls:  # the default controller, its levels from one compiled function
+            ctrls["proxsuite_compiled"] = CompiledGfsHqp(
+                robot, [1], HqpSettings(), gfs_index=index, mode=assembly_mode
+            )
         for ctrl in ctrls.values():
             ctrl.reset(robot.home)
         samples = {key: np.empty(len(states)) for key in ctrls}

@@ -8,9 +8,10 @@
 ``osf_fs``      [16]/[17], FS gradient descent Γ_f = −k_f ∂f_g/∂q − d q̇
 ``osf_gfs``     [16]/[17], GFS gradient descent Γ_f = −k_𝓕 ∂𝓕/∂q − d q̇, exact gradient (compiled)
 ``osf_gfs_fd``  as ``osf_gfs`` with the paper's forward-difference gradient (Pinocchio, k + 1 evals)
-``hqp_gfs``     :func:`~ftc_opt.control.hqp.gfs_hqp`: hand > GFS Gauss-Newton (joint-damped)
-``hqp_gfs_compiled`` ``hqp_gfs`` with its per-tick assembly compiled
-                (:class:`~ftc_opt.control.hqp.CompiledGfsHqp`); by name only
+``hqp_gfs``     :class:`~ftc_opt.control.hqp.CompiledGfsHqp`: hand > GFS Gauss-Newton
+                (joint-damped), both levels' data from one compiled function
+``hqp_gfs_generic`` the same preset built by the generic HierarchicalQP
+                (:func:`~ftc_opt.control.hqp.gfs_hqp`); by name only
 ``mpc_gfs``     :class:`~ftc_opt.mpc.MpcController`: GfsMPC at 50 Hz over the 500 Hz HQP
 ``mpc_gfs_1s``  as ``mpc_gfs`` with a 1 s horizon (N = 20, Δt = 0.05 s); by name only
 ============== ===============================================================================
@@ -101,15 +102,15 @@ def _osf_gfs_fd(robot: RobotModel, anticipated: Sequence[str | int], g: MethodGa
 
 def _hqp_gfs(robot: RobotModel, anticipated: Sequence[str | int], g: MethodGains) -> Controller:
     index = GfsIndex(robot, anticipated, dynamics=symbolic_dynamics(robot))
-    return gfs_hqp(robot, anticipated, g.hqp, gfs_index=index)
+    return CompiledGfsHqp(robot, anticipated, g.hqp, gfs_index=index)
 
 
-def _hqp_gfs_compiled(
+def _hqp_gfs_generic(
     robot: RobotModel, anticipated: Sequence[str | int], g: MethodGains
 ) -> Controller:
     index = GfsIndex(robot, anticipated, dynamics=symbolic_dynamics(robot))
-    ctl = CompiledGfsHqp(robot, anticipated, g.hqp, gfs_index=index)
-    ctl.name = "hqp_gfs_compiled"
+    ctl = gfs_hqp(robot, anticipated, g.hqp, gfs_index=index)
+    ctl.name = "hqp_gfs_generic"
     return ctl
 
 
@@ -163,9 +164,9 @@ REGISTRY: tuple[Method, ...] = (
     # mpc_gfs with a 1 s horizon (N = 20 steps of 0.05 s); the 0.5 s default won on the tuning
     # campaign (results/tuning/mpc_campaign), this one holds the Panda's comparison failure
     Method("mpc_gfs_1s", _mpc_gfs_1s, "tab:pink", default=False),
-    # hqp_gfs, its levels from one compiled function (the same controller to the solver's
-    # tolerance; a faster tick)
-    Method("hqp_gfs_compiled", _hqp_gfs_compiled, "tab:brown", default=False),
+    # hqp_gfs with its levels built by the generic HierarchicalQP from its tasks and limits
+    # (the same controller to the solver's tolerance; a slower tick)
+    Method("hqp_gfs_generic", _hqp_gfs_generic, "tab:brown", default=False),
 )
 """Every method: the only place a method's name, factory, colour and default membership live."""
 

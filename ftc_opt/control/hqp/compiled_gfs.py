@@ -23,15 +23,23 @@ ones, the torque rows of the actuated ones), solves the hand level, then the GFS
 J q̈ = J q̈₀ kept and its box widened to contain q̈₀, and forms τ from q̈ as
 :func:`~.solver.joint_command` does.
 
-The two paths round differently and their solvers stop within tolerance, so their commands
-agree to about 10⁻⁵ N m, not to the bit. Every tick the fast path does not cover is handed,
-with the iteration budget left, to the generic controller of the same settings, which this one
-holds (:attr:`CompiledGfsHqp.generic`): a torque demand is set (the fault probe), the hand
-level's data are not finite (a NaN state or reference), its box is empty (the generic widens
-it), or the hand level is not solved (the generic retries it damped, relaxes the box or falls
-back). A GFS level that is not finite or not solved keeps the hand level's solution
-(``LOWER_LEVEL_FALLBACK``), as in the generic solver. So the statuses, the fallbacks and the
-bound on a tick's iterations are the generic controller's.
+The two paths round differently and their solvers stop within tolerance, so from the same
+history (both cold, say) their commands agree to about 10⁻⁵ N m, not to the bit. They do not
+share warm starts: a tick handed to the generic advances its solvers, not this one's. Where a
+level is conditioned so badly that the warm start decides whether it is solved within the
+budget, the two can then differ in status and command (one solves the GFS level, the other
+keeps the hand level's solution after ``MAX_ITER``): the same controller up to the solver's
+tolerance and warm start, not the same numbers (docs/hqp.md compares them on campaigns).
+
+Every tick the fast path does not cover is handed, with the iteration budget left, to the
+generic controller of the same settings, which this one holds (:attr:`CompiledGfsHqp.generic`):
+a torque demand is set (the fault probe), the hand level's data are not finite (a NaN state or
+reference), its box is empty (the generic widens it), or the hand level is not solved (the
+generic solves it again from its own warm start, then retries it damped, relaxes the box or
+falls back). A GFS level that is not finite or not solved keeps the hand level's solution
+(``LOWER_LEVEL_FALLBACK``), as in the generic solver. So the statuses and fallbacks are the
+generic controller's, and a tick's solves share one iteration budget: each gets at most what is
+left (and at least one proxsuite outer iteration, as in the generic solver).
 """
 
 from __future__ import annotations
@@ -141,7 +149,9 @@ def assembly_function(robot: RobotModel, s: HqpSettings, index: GfsIndex) -> ca.
     digest = hashlib.sha256(robot.name.encode())
     for x in (robot.q_min, robot.q_max, robot.v_max, index.W):
         digest.update(np.ascontiguousarray(x, dtype="<f8").tobytes())
-    digest.update(repr(dataclasses.astuple(s)).encode())
+    used = (s.damping, s.task_levenberg, s.preview_time, s.gfs_reduction, s.gfs_levenberg,
+            s.brake_acceleration, s.limit_dt, s.limit_margin, s.self_motion_margin)  # fmt: skip
+    digest.update(repr(used).encode())  # the settings read above, not those of other pieces
     return ca.Function(
         f"hqp_gfs_assembly_{robot.name}_{digest.hexdigest()[:12]}",
         [q, qd, xdd, J, Jdqd, r, Dq, Dqd, v, covered],
@@ -297,7 +307,7 @@ class CompiledGfsHqp(Controller):
         self._last = (act, sx)
         return sx
 
-    def build(self, st: RobotState, xdd_star: Array, actuation: JointSelection) -> _Structure:
+    def _build(self, st: RobotState, xdd_star: Array, actuation: JointSelection) -> _Structure:
         """Evaluate the assembly at this state and fill both levels' actuation rows; the GFS
         level's J q̈ = J q̈₀ and its box's widening to q̈₀ wait for the hand level's q̈₀."""
         sx = self._structure(actuation)
@@ -312,11 +322,11 @@ class CompiledGfsHqp(Controller):
             self._covered_in[:] = sx.covered
             self._inputs_of = sx
         self._fun.evaluate()
-        tau = self._tau_lim
+        tau_lim = self._tau_lim
         if actuation.scale:
-            np.multiply(self._tau_lim_base, actuation.torque_scale, out=tau)
+            np.multiply(self._tau_lim_base, actuation.torque_scale, out=tau_lim)
         else:
-            tau[:] = self._tau_lim_base
+            tau_lim[:] = self._tau_lim_base
         ix = actuation.index
         n_f, p0, p1 = ix.free.shape[0], sx.p0, sx.p1
         if n_f:
@@ -324,17 +334,17 @@ class CompiledGfsHqp(Controller):
             p1.A[:n_f] = p0.A[:n_f]
             np.negative(st.h[ix.free], out=p0.b[:n_f])
             p1.b[:n_f] = p0.b[:n_f]
-        np.negative(tau, out=self._neg_tau_lim)
+        np.negative(tau_lim, out=self._neg_tau_lim)
         if sx.full:
             np.copyto(p0.C, st.A)
             np.subtract(self._neg_tau_lim, st.h, out=p0.l)
-            np.subtract(tau, st.h, out=p0.u)
+            np.subtract(tau_lim, st.h, out=p0.u)
         else:
             U = ix.actuated
             st.A.take(U, axis=0, out=p0.C, mode="clip")
             h_U = st.h[U]
             np.subtract(self._neg_tau_lim[U], h_U, out=p0.l)
-            np.subtract(tau[U], h_U, out=p0.u)
+            np.subtract(tau_lim[U], h_U, out=p0.u)
         return sx
 
     def _command(self, st: RobotState, z: Array, act: JointSelection) -> tuple[Array, Array]:
@@ -369,7 +379,7 @@ class CompiledGfsHqp(Controller):
         budget = self.generic.iteration_budget
         if self.generic.demand.joint is not None:
             return self._generic(st, xdd_star, actuation, budget, 0, t0)
-        sx = self.build(st, xdd_star, actuation)
+        sx = self._build(st, xdd_star, actuation)
         # finite hand data mean a finite q (through J), q̇ and ẍ*, and so boxes without NaN
         if not math.isfinite(float(_sum(self._level0))) or (sx.p0.lb > sx.p0.ub).any():
             return self._generic(st, xdd_star, actuation, budget, 0, t0)

@@ -267,8 +267,9 @@ class SelfMotionSpeedLimit(Limit):
         return self._inf
 
     def speeds(self, act: JointSelection) -> Array:
-        """v_j of every joint under ``act`` (rad/s, a buffer valid until the next call):
-        ``speed``, at most ``failure_speed`` on the anticipated, failed and degraded joints."""
+        """v_j of every joint under ``act`` (rad/s): ``speed``, at most ``failure_speed`` on the
+        anticipated, failed and degraded joints. The array is this limit's own buffer, valid
+        until the next call: read it, copy it, never write into it."""
         v = self._v
         if act.failed or act.scale:
             v = self._v_now
