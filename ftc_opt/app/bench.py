@@ -218,7 +218,7 @@ def bench_detection(
     follows faults on most joints: the wrapped
     tick is its costly branch (an upper bound); ``isolator_update`` alone, at rest with zero
     residual, is its common, healthy branch."""
-    from ..control.hqp import gfs_hqp
+    from ..control.hqp import CompiledGfsHqp
     from ..detection import (
         EncoderSensor,
         FaultIsolator,
@@ -238,8 +238,8 @@ def bench_detection(
         full = JointSelection.full(robot.nq)
         states = _path_states(robot.nq, robot.home, n)
         ref = Regulation(st.update(robot.home, np.zeros(robot.nq)).x + 0.005)(0.0)
-        plain = gfs_hqp(robot, [1], gfs_index=index)
-        wrapped = ObservedController(gfs_hqp(robot, [1], gfs_index=index), sensor=sensing)
+        plain = CompiledGfsHqp(robot, [1], gfs_index=index)  # the hqp_gfs method's controller
+        wrapped = ObservedController(CompiledGfsHqp(robot, [1], gfs_index=index), sensor=sensing)
         plain.reset(robot.home)
         wrapped.reset(robot.home)
         t_plain = np.empty(len(states))
