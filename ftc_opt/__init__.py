@@ -21,6 +21,7 @@ from . import _mujoco_gl as _gl  # noqa: F401  # isort: skip
 # solves are not bit-reproducible (see ftc_opt.qp).
 from . import qp as _qp  # noqa: F401  # isort: skip
 from .control import (
+    CompiledGfsHqp,
     Controller,
     HierarchicalQP,
     HqpSettings,
@@ -46,6 +47,7 @@ from .trajectories import Circle, CosineTravel, QuinticSegments, Regulation, Tra
 
 __all__ = [
     "Circle",
+    "CompiledGfsHqp",
     "Controller",
     "CosineTravel",
     "EncoderSensor",

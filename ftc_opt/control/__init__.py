@@ -3,10 +3,11 @@
 The MPC (:mod:`ftc_opt.mpc`) runs over the hierarchical QP."""
 
 from .base import Controller, TaskGains
-from .hqp import HierarchicalQP, HqpSettings, HqpStatus, gfs_hqp
+from .hqp import CompiledGfsHqp, HierarchicalQP, HqpSettings, HqpStatus, gfs_hqp
 from .osf import IndexGradient, NoSelfMotion, NullSpaceDamping, OsfController, SelfMotion
 
 __all__ = [
+    "CompiledGfsHqp",
     "Controller",
     "HierarchicalQP",
     "HqpSettings",
