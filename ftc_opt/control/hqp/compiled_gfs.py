@@ -138,27 +138,23 @@ def assembly_function(robot: RobotModel, s: HqpSettings, index: GfsIndex) -> ca.
     v_ub = ca.fmax((v - qd) / dt, -s.brake_acceleration)
     lb1, ub1 = ca.fmax(ca.fmax(lb0, lb_sm), v_lb), ca.fmin(ca.fmin(ub0, ub_sm), v_ub)
     vec = ca.vec
+    ins = [q, qd, xdd, J, Jdqd, r, Dq, Dqd, v, covered]
     outs = [
-        ca.vertcat(vec(H0), g0, d0),
-        ca.vertcat(vec(H1), g1, vec(G), c),
-        ca.vertcat(lb0, lb1),
-        ca.vertcat(ub0, ub1),
+        ca.densify(o)
+        for o in (
+            ca.vertcat(vec(H0), g0, d0),
+            ca.vertcat(vec(H1), g1, vec(G), c),
+            ca.vertcat(lb0, lb1),
+            ca.vertcat(ub0, ub1),
+        )
     ]
+    names = (["q", "qd", "xdd", "J", "Jdqd", "r", "Dq", "Dqd", "v", "covered"],
+             ["level0", "level1", "lb", "ub"])  # fmt: skip
     # The name must be a function of the content only (it names the C symbol and the cache
-    # file), as in limits._bounds_function.
-    digest = hashlib.sha256(robot.name.encode())
-    for x in (robot.q_min, robot.q_max, robot.v_max, index.W):
-        digest.update(np.ascontiguousarray(x, dtype="<f8").tobytes())
-    used = (s.damping, s.task_levenberg, s.preview_time, s.gfs_reduction, s.gfs_levenberg,
-            s.brake_acceleration, s.limit_dt, s.limit_margin, s.self_motion_margin)  # fmt: skip
-    digest.update(repr(used).encode())  # the settings read above, not those of other pieces
-    return ca.Function(
-        f"hqp_gfs_assembly_{robot.name}_{digest.hexdigest()[:12]}",
-        [q, qd, xdd, J, Jdqd, r, Dq, Dqd, v, covered],
-        [ca.densify(o) for o in outs],
-        ["q", "qd", "xdd", "J", "Jdqd", "r", "Dq", "Dqd", "v", "covered"],
-        ["level0", "level1", "lb", "ub"],
-    )
+    # file): a digest of the function itself, so every setting and limit it reads is in it.
+    content = ca.Function("hqp_gfs_assembly", ins, outs, *names).serialize()
+    digest = hashlib.sha256(content.encode()).hexdigest()[:12]
+    return ca.Function(f"hqp_gfs_assembly_{robot.name}_{digest}", ins, outs, *names)
 
 
 @dataclass
