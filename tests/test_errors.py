@@ -52,6 +52,12 @@ def test_finite_values_whose_sum_overflows_are_accepted() -> None:
     with np.errstate(over="ignore"):
         assert np.isinf(v.sum()) and np.array_equal(v, [1e308, 1e308, -1.0])
     st = RobotState(robot("panda"))
+    big = np.array([1e308, 1e308, -1e308, 0.0, 0.0, 0.0, 0.0])
+    with np.errstate(all="ignore"):  # the terms at such a state are not finite: not checked
+        st.update(np.zeros(7), big)  # the state's own test does not raise on finite values
+    for bad in (np.nan, np.inf, -np.inf):  # nor passes a non-finite one, whatever the rest
+        with pytest.raises(NonFiniteError, match="qd"):
+            st.update(np.zeros(7), np.where(np.arange(7) == 3, bad, big))
     st.update(np.zeros(7), np.zeros(7))
     tau_lim = np.full(7, 5.0)
     # τ = A q̈ + h, clipped elementwise as np.clip would

@@ -16,6 +16,7 @@ from .._validate import as_vector
 from .robot import RobotModel
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+_finite = np.isfinite
 
 
 class RobotState:
@@ -54,8 +55,13 @@ class RobotState:
 
     def update(self, q: ArrayLike, qd: ArrayLike) -> RobotState:
         """Recompute every term at (q, q̇); raises ShapeError / NonFiniteError on bad input."""
-        q_ = as_vector(q, self.k, "q")
-        qd_ = as_vector(qd, self.k, "qd")
+        q_ = np.asarray(q, dtype=np.float64)
+        qd_ = np.asarray(qd, dtype=np.float64)
+        k, zero = self.k, self._zero
+        if q_.shape != (k,) or qd_.shape != (k,) or not (_finite(q_).all() and _finite(qd_).all()):
+            # as_vector names the bad input
+            as_vector(q, k, "q")
+            as_vector(qd, k, "qd")
         m, d = self._model, self._data
         self.q[:] = q_
         self.qd[:] = qd_
@@ -66,11 +72,10 @@ class RobotState:
         self.h[:] = pin.nonLinearEffects(m, d, q_, qd_)
         self.g[:] = pin.computeGeneralizedGravity(m, d, q_)
         np.subtract(self.h, self.g, out=self.b)
-        pin.forwardKinematics(m, d, q_, qd_, self._zero)
-        pin.updateFramePlacement(m, d, self._fid)
-        self.x[:] = d.oMf[self._fid].translation
+        pin.forwardKinematics(m, d, q_, qd_, zero)
+        self.x[:] = pin.updateFramePlacement(m, d, self._fid).translation
         self.Jdqd[:] = pin.getFrameClassicalAcceleration(m, d, self._fid, _LWA).linear
-        pin.computeJointJacobians(m, d, q_)
+        pin.computeJointJacobians(m, d)  # from the placements forwardKinematics computed
         self.J[:] = pin.getFrameJacobian(m, d, self._fid, _LWA)[:3]
         np.dot(self.J, qd_, out=self.xd)
         self._A_inv_valid = False
