@@ -13,6 +13,9 @@ whether the campaign digests are equal, and every episode that differs.
     python experiments/compare_campaign_runs.py \\
         --committed results/campaigns/tuning_observer_torque \\
         --rerun /tmp/rerun/campaigns/tuning_observer_torque --out FILE
+
+With ``--methods`` only those methods' episodes are compared (a rerun of some of the committed
+campaign's methods); the campaign digests, which cover every episode, are then not compared.
 """
 
 from __future__ import annotations
@@ -47,8 +50,13 @@ def episodes(folder: Path) -> dict[tuple[str, str, int], dict[str, Any]]:
     return out
 
 
-def compare(committed: Path, rerun: Path) -> dict[str, Any]:
+def compare(committed: Path, rerun: Path, methods: list[str] | None = None) -> dict[str, Any]:
     a, b = episodes(committed), episodes(rerun)
+    if methods is not None:
+        a = {key: rec for key, rec in a.items() if key[0] in methods}
+        b = {key: rec for key, rec in b.items() if key[0] in methods}
+        if not a:
+            raise RunComparisonError(f"{committed} holds no episode of the methods {methods}")
     if set(a) != set(b):
         only = sorted(set(a) ^ set(b))[:5]
         raise RunComparisonError(f"the runs hold different episodes, e.g. {only}")
@@ -82,10 +90,13 @@ def compare(committed: Path, rerun: Path) -> dict[str, Any]:
         }
     return {
         "runs": runs,
+        "methods": sorted({key[0] for key in a}),
         "episodes": len(a),
         "same_scenario": same_scenario,
         "same_log_digest": same_log,
-        "same_campaign_digest": runs["committed"]["digest"] == runs["rerun"]["digest"],
+        "same_campaign_digest": (
+            None if methods is not None else runs["committed"]["digest"] == runs["rerun"]["digest"]
+        ),
         "differing": differ,
     }
 
@@ -95,13 +106,15 @@ def main() -> None:
     ap.add_argument("--committed", type=Path, required=True)
     ap.add_argument("--rerun", type=Path, required=True)
     ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--methods", nargs="+", help="compare only these methods' episodes")
     args = ap.parse_args()
-    data = compare(args.committed, args.rerun)
+    data = compare(args.committed, args.rerun, args.methods)
     atomic.write_json(args.out, {**data, **provenance()})
+    digest = {None: "not compared", True: "equal", False: "differs"}[data["same_campaign_digest"]]
     print(
         f"{data['same_log_digest']}/{data['episodes']} log digests and "
         f"{data['same_scenario']}/{data['episodes']} scenarios equal, campaign digest "
-        f"{'equal' if data['same_campaign_digest'] else 'differs'}; wrote {args.out}"
+        f"{digest}; wrote {args.out}"
     )
 
 
