@@ -291,12 +291,12 @@ def bench_solvers(
 ) -> Path:
     """The solver timing report: indices (compiled and not), QP backends on the HQP tick, and
     the MPC per solver at N = 10 and 20 (``experiments/bench_mpc.py``), merged into
-    ``results/bench/solvers.json``; then the tables of docs/timing.md are refreshed."""
+    ``<out>/solvers.json``; then the benchmark tables of the repository's docs are refreshed,
+    when ``out`` is the repository's ``results/bench`` (:func:`refresh_bench_docs`)."""
     import subprocess
     import sys
 
     from .provenance import REPO_ROOT
-    from .report import update_docs
 
     indices = bench_indices(n=n)
     write_json(indices, out / "indices.json")
@@ -314,10 +314,23 @@ def bench_solvers(
         "mpc": mpc.get("mpc", {}),
     }
     path = write_json(merged, out / "solvers.json")
-    docs = REPO_ROOT / "docs"
-    if docs.is_dir():
-        update_docs(docs, out.parent)
+    refresh_bench_docs(out)
     return path
+
+
+def refresh_bench_docs(out: Path, root: Path | None = None) -> list[Path]:
+    """Refresh the ``bench/…`` tables of ``<root>/docs`` (the repository's by default) from
+    ``out``, but only when ``out`` is ``<root>/results/bench``: benchmarks written elsewhere
+    (``--out /tmp/x``) leave the docs alone, and no other table (campaigns, experiments) is
+    rendered from a folder that lacks its files. Returns the pages changed."""
+    from .provenance import REPO_ROOT
+    from .report import update_docs
+
+    root = REPO_ROOT if root is None else root
+    docs = root / "docs"
+    if not docs.is_dir() or out.resolve() != (root / "results" / "bench").resolve():
+        return []
+    return update_docs(docs, out.parent, prefix="bench/")
 
 
 _STAMP = ("machine", "commit", "dirty")  # file-level keys, not benchmark entries

@@ -271,9 +271,10 @@ def mpc_bench_table(data: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def update_docs(docs: Path, out_dir: Path = Path("results")) -> list[Path]:
+def update_docs(docs: Path, out_dir: Path = Path("results"), prefix: str = "") -> list[Path]:
     """Rewrite every ``<!-- BEGIN key -->…<!-- END key -->`` block of the markdown files in
-    ``docs`` from the result files, leaving the hand-written text around them untouched."""
+    ``docs`` whose key starts with ``prefix`` (e.g. ``"bench/"``; every block by default) from
+    the result files under ``out_dir``, leaving the hand-written text around them untouched."""
     import re
 
     changed = []
@@ -281,6 +282,8 @@ def update_docs(docs: Path, out_dir: Path = Path("results")) -> list[Path]:
         text = md.read_text()
         new = text
         for key in _marker_blocks(text):
+            if not key.startswith(prefix):
+                continue
             block = render_block(key, out_dir)
             pattern = re.compile(
                 rf"(<!-- BEGIN {re.escape(key)} -->\n).*?(<!-- END {re.escape(key)} -->)", re.S
