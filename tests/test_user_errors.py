@@ -225,3 +225,19 @@ def test_cli_campaign_accepts_out_after_the_subcommand(tmp_path: Path) -> None:
     assert args.out == str(tmp_path)
     args = build_parser().parse_args(["--out", str(tmp_path), "campaign", "run", "smoke"])
     assert args.out == str(tmp_path)
+
+
+def test_cli_run_of_some_methods_keeps_the_figures_of_all(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Figures compare every method: ``--method`` skips them unless ``--figures`` asks."""
+    import ftc_opt.app.experiments as ex
+
+    drawn: list[bool] = []
+    monkeypatch.setattr(ex, "run_experiment", lambda name, **kw: drawn.append(kw["figures"]))
+    argv = ["run", "comparison", "--robot", "panda", "--out", str(tmp_path / "results")]
+    assert main(argv) == 0
+    assert main([*argv, "--no-figures"]) == 0
+    assert main([*argv, "--method", "osf"]) == 0
+    assert main([*argv, "--method", "osf", "--figures"]) == 0
+    assert drawn == [True, False, False, True]

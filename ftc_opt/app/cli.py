@@ -99,13 +99,18 @@ def _run(args: argparse.Namespace) -> int:
         names = tuple(n for n in names if n != "table1")
     root = detection_folder(friction_folder(Path(args.out), level, damping), args.detection)
     out = check_outputs(names, robots, methods, root, allow_dirty=args.allow_dirty)
+    # The figures compare every method: a run of some of them (--method) would redraw them with
+    # those alone, over the figures of a full run, unless --figures asks for it.
+    figures = args.method is None if args.figures is None else args.figures
+    if args.method is not None and args.figures is None:
+        print("figures not redrawn: --method names some methods (pass --figures to draw them)")
     for name in names:
         run_experiment(
             name,
             robots=robots,
             methods=methods,
             out_dir=out,
-            figures=not args.no_figures,
+            figures=figures,
             backdrive_level=level,
             backdrive_damping=damping,
             detection=args.detection,
@@ -238,7 +243,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("experiment")
     robot_method(p)
     out_option(p)
-    p.add_argument("--no-figures", action="store_true")
+    p.add_argument(
+        "--figures",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="redraw the experiment's figures from the logs of this run's methods (default: "
+        "only when every method runs, i.e. without --method)",
+    )
     p.add_argument(
         "--backdrive",
         type=float,
