@@ -36,7 +36,7 @@ TICK_LOOP = """
 import hashlib, json, sys, time
 import numpy as np
 from ftc_opt.app.bench import _path_states
-from ftc_opt.control.hqp import CompiledGfsHqp, HqpSettings, gfs_hqp
+from ftc_opt.control.hqp import HqpSettings, gfs_hqp
 from ftc_opt.indices import GfsIndex
 from ftc_opt.model.robot import load_robot
 from ftc_opt.model.selection import JointSelection
@@ -45,7 +45,9 @@ from ftc_opt.trajectories import Regulation
 
 robot = load_robot(sys.argv[1])
 st = RobotState(robot)
-make = CompiledGfsHqp if sys.argv[3] == "compiled" else gfs_hqp
+make = gfs_hqp
+if sys.argv[3] == "compiled":  # only trees since 0858f97 have it
+    from ftc_opt.control.hqp import CompiledGfsHqp as make
 ctrl = make(robot, [1], HqpSettings(), gfs_index=GfsIndex(robot, [1]))
 ctrl.reset(robot.home)
 full = JointSelection.full(robot.nq)

@@ -55,8 +55,9 @@ def compare(committed: Path, rerun: Path, methods: list[str] | None = None) -> d
     if methods is not None:
         a = {key: rec for key, rec in a.items() if key[0] in methods}
         b = {key: rec for key, rec in b.items() if key[0] in methods}
-        if not a:
-            raise RunComparisonError(f"{committed} holds no episode of the methods {methods}")
+        missing = sorted(set(methods) - {key[0] for key in a})
+        if missing:
+            raise RunComparisonError(f"{committed} holds no episode of the methods {missing}")
     if set(a) != set(b):
         only = sorted(set(a) ^ set(b))[:5]
         raise RunComparisonError(f"the runs hold different episodes, e.g. {only}")

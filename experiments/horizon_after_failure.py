@@ -70,7 +70,7 @@ class LongHorizonAfterFailure(Controller):
 
 
 def _summary(data: dict[str, Any]) -> dict[str, Any]:
-    failure = data["phases"]["failure"]
+    failure = data["phases"]["failure"] or {}  # None when it halted before the failure
     return {
         "completed": data["completed"],
         "halt": data["halt"],

@@ -162,7 +162,11 @@ from ftc_opt.control.hqp.limits import _bounds_function
 from ftc_opt.model.robot import load_robot
 robot = load_robot("panda")
 fun = _bounds_function(robot, np.full(robot.nq, 20.0), 0.002, (0.02, 0.25))
-print(fun.name(), library_path(fun).name)
+from ftc_opt.control.hqp import HqpSettings
+from ftc_opt.control.hqp.compiled_gfs import assembly_function
+from ftc_opt.indices import GfsIndex
+assembly = assembly_function(robot, HqpSettings(), GfsIndex(robot, [1], mode="vm"))
+print(fun.name(), library_path(fun).name, assembly.name(), library_path(assembly).name)
 """
 
 
@@ -179,6 +183,7 @@ def test_function_and_library_names_do_not_depend_on_the_hash_seed(tmp_path: Pat
         assert proc.returncode == 0, proc.stderr[-3000:]
         names.append(proc.stdout.split())
     assert names[0][0].startswith("limit_bounds_panda_")
+    assert names[0][2].startswith("hqp_gfs_assembly_panda_")
     assert names == [names[0]] * 3
 
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
+
 from ftc_opt.app.bench import refresh_bench_docs
 
 PAGE = """# Timing
@@ -40,3 +42,11 @@ def test_only_the_bench_tables_are_rendered(tmp_path: Path) -> None:
     assert changed == [root / "docs" / "timing.md"]
     assert "OLD BENCH" not in text and "indices.json missing" in text  # no file: it says so
     assert "OLD CAMPAIGN" in text and "text between" in text  # not a benchmark table: kept
+
+
+def test_the_relative_path_the_cli_passes_is_the_repository_folder(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    root = _repo(tmp_path)
+    monkeypatch.chdir(root)  # ftc-opt bench solvers' default --out is results/bench
+    assert refresh_bench_docs(Path("results/bench"), root=root) == [root / "docs" / "timing.md"]

@@ -30,9 +30,9 @@ from ftc_opt.model.state import RobotState
 
 def test_state_rejects_bad_shapes_and_non_finite() -> None:
     st = RobotState(robot("panda"))
-    with pytest.raises(ShapeError):
+    with pytest.raises(ShapeError, match=r"^q must"):
         st.update(np.zeros(6), np.zeros(7))
-    with pytest.raises(ShapeError):
+    with pytest.raises(ShapeError, match=r"^qd must"):
         st.update(np.zeros(7), np.zeros((7, 1)))
     with pytest.raises(NonFiniteError):
         st.update(np.full(7, np.nan), np.zeros(7))

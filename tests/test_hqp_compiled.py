@@ -276,3 +276,18 @@ def test_an_episode_with_a_failure_matches_the_generic_controllers() -> None:
         logs.append(log)
     err = [np.linalg.norm(log.x - log.x_d, axis=1) for log in logs]
     np.testing.assert_allclose(err[1], err[0], atol=1e-6)
+
+
+def test_the_assembly_is_named_by_its_content() -> None:
+    """The name (the C symbol and the cache file) changes with a setting the assembly reads,
+    to the last bit, and not with one it does not read (the iteration budget)."""
+    from ftc_opt.control.hqp.compiled_gfs import assembly_function
+
+    r, index = robot("panda"), gfs("panda", ANTICIPATED)
+    s = HqpSettings()
+    name = assembly_function(r, s, index).name()
+    assert name == assembly_function(r, dataclasses.replace(s), index).name()
+    for change in ({"preview_time": 0.3}, {"damping": s.damping * (1 + 1e-15)}):
+        assert assembly_function(r, dataclasses.replace(s, **change), index).name() != name
+    budget = dataclasses.replace(s, iteration_budget=s.iteration_budget + 1)
+    assert assembly_function(r, budget, index).name() == name

@@ -228,7 +228,7 @@ def test_cli_campaign_accepts_out_after_the_subcommand(tmp_path: Path) -> None:
 
 
 def test_cli_run_of_some_methods_keeps_the_figures_of_all(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """Figures compare every method: ``--method`` skips them unless ``--figures`` asks."""
     import ftc_opt.app.experiments as ex
@@ -238,6 +238,13 @@ def test_cli_run_of_some_methods_keeps_the_figures_of_all(
     argv = ["run", "comparison", "--robot", "panda", "--out", str(tmp_path / "results")]
     assert main(argv) == 0
     assert main([*argv, "--no-figures"]) == 0
+    capsys.readouterr()
     assert main([*argv, "--method", "osf"]) == 0
+    assert "figures not redrawn" in capsys.readouterr().out
     assert main([*argv, "--method", "osf", "--figures"]) == 0
     assert drawn == [True, False, False, True]
+    # a run without figures does not count them among the committed files it would overwrite
+    planned = ex.planned_outputs("comparison", ["panda"], ["osf"], tmp_path, figures=False)
+    assert planned and not any(p.suffix == ".png" for p in planned)
+    with_figures = ex.planned_outputs("comparison", ["panda"], ["osf"], tmp_path)
+    assert any(p.suffix == ".png" for p in with_figures)

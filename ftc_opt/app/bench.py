@@ -3,7 +3,8 @@
 ``ftc-opt bench indices`` writes ``results/bench/indices.json``, ``ftc-opt bench hqp``
 ``results/bench/hqp_tick.json``, ``ftc-opt bench detection`` ``results/bench/detection.json``
 (what the observer adds to a tick), and ``ftc-opt bench solvers`` runs indices and hqp plus the
-MPC solver benchmark, writes ``results/bench/solvers.json`` and refreshes ``docs/timing.md``.
+MPC solver benchmark, writes ``results/bench/solvers.json`` and refreshes the benchmark tables
+of ``docs/timing.md`` when it wrote to the repository's ``results/bench``.
 """
 
 from __future__ import annotations
@@ -314,7 +315,11 @@ def bench_solvers(
         "mpc": mpc.get("mpc", {}),
     }
     path = write_json(merged, out / "solvers.json")
-    refresh_bench_docs(out)
+    pages = refresh_bench_docs(out)
+    if out.resolve() == (REPO_ROOT / "results" / "bench").resolve():
+        print(f"docs: refreshed {', '.join(p.name for p in pages) or 'nothing (unchanged)'}")
+    else:
+        print(f"docs: not refreshed ({out} is not the repository's results/bench)")
     return path
 
 

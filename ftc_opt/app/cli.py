@@ -98,12 +98,12 @@ def _run(args: argparse.Namespace) -> int:
             )
         names = tuple(n for n in names if n != "table1")
     root = detection_folder(friction_folder(Path(args.out), level, damping), args.detection)
-    out = check_outputs(names, robots, methods, root, allow_dirty=args.allow_dirty)
     # The figures compare every method: a run of some of them (--method) would redraw them with
     # those alone, over the figures of a full run, unless --figures asks for it.
     figures = args.method is None if args.figures is None else args.figures
+    out = check_outputs(names, robots, methods, root, allow_dirty=args.allow_dirty, figures=figures)
     if args.method is not None and args.figures is None:
-        print("figures not redrawn: --method names some methods (pass --figures to draw them)")
+        print("figures not redrawn: --method was given (pass --figures to draw its methods)")
     for name in names:
         run_experiment(
             name,

@@ -122,9 +122,14 @@ class MissingLogError(FtcError, FileNotFoundError):
 
 
 def planned_outputs(
-    experiment: str, robots: Sequence[str], methods: Sequence[str], out_dir: Path
+    experiment: str,
+    robots: Sequence[str],
+    methods: Sequence[str],
+    out_dir: Path,
+    figures: bool = True,
 ) -> list[Path]:
-    """Every file :func:`run_experiment` writes for these robots and methods (figures too)."""
+    """Every file :func:`run_experiment` writes for these robots and methods (the figures
+    too, when ``figures``)."""
     from .figures import figure_paths
 
     paths: list[Path] = []
@@ -133,7 +138,8 @@ def planned_outputs(
             tags = [f"{method}_q{j + 1}" for j in TABLE1_JOINTS] if experiment == "table1" else []
             paths.append(result_path(out_dir, experiment, rname, method, "json"))
             paths += [result_path(out_dir, experiment, rname, n, "npz") for n in tags or [method]]
-        paths += figure_paths(experiment, rname, out_dir)
+        if figures:
+            paths += figure_paths(experiment, rname, out_dir)
     return paths
 
 
@@ -167,8 +173,10 @@ def check_outputs(
     methods: Sequence[str],
     out_dir: Path,
     allow_dirty: bool = False,
+    figures: bool = True,
 ) -> Path:
-    """Check before any episode runs that the results can be written where asked.
+    """Check before any episode runs that the results can be written where asked (the
+    figures among them when ``figures``).
 
     Raises :class:`~ftc_opt.atomic.OutputPathError` if ``out_dir`` is not a writable folder
     (it is created if missing), and :class:`DirtyTreeError` if the work tree of the code has
@@ -177,7 +185,7 @@ def check_outputs(
     out = atomic.check_output_dir(out_dir)
     if allow_dirty or not provenance()["dirty"]:
         return out
-    planned = [p for e in experiments for p in planned_outputs(e, robots, methods, out)]
+    planned = [p for e in experiments for p in planned_outputs(e, robots, methods, out, figures)]
     committed = tracked_files(planned)
     if committed:
         shown = ", ".join(str(p) for p in committed[:5])

@@ -59,9 +59,8 @@ class RobotState:
         qd_ = np.asarray(qd, dtype=np.float64)
         k, zero = self.k, self._zero
         if q_.shape != (k,) or qd_.shape != (k,) or not (_finite(q_).all() and _finite(qd_).all()):
-            # as_vector names the bad input
-            as_vector(q, k, "q")
-            as_vector(qd, k, "qd")
+            q_ = as_vector(q, k, "q")  # raises, naming the bad input
+            qd_ = as_vector(qd, k, "qd")
         m, d = self._model, self._data
         self.q[:] = q_
         self.qd[:] = qd_
