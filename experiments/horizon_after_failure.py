@@ -62,9 +62,11 @@ class LongHorizonAfterFailure(Controller):
     def compute(
         self, st: RobotState, ref: TaskReference, actuation: JointSelection, t: float
     ) -> NDArray[np.float64]:
-        tau_long = self.long.compute(st, ref, actuation, t).copy()
-        used = self.long if actuation.failed else self.short
-        self.tau[:] = tau_long if actuation.failed else self.short.compute(st, ref, actuation, t)
+        tau = self.long.compute(st, ref, actuation, t)  # every tick: its plan stays warm
+        used = self.long
+        if not actuation.failed:
+            used, tau = self.short, self.short.compute(st, ref, actuation, t)
+        self.tau[:] = tau
         self.xdd_star[:] = used.xdd_star
         return self.tau
 

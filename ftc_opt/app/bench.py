@@ -315,8 +315,8 @@ def bench_solvers(
         "mpc": mpc.get("mpc", {}),
     }
     path = write_json(merged, out / "solvers.json")
-    pages = refresh_bench_docs(out)
-    if out.resolve() == (REPO_ROOT / "results" / "bench").resolve():
+    if _is_repository_bench(out, REPO_ROOT):
+        pages = refresh_bench_docs(out)
         print(f"docs: refreshed {', '.join(p.name for p in pages) or 'nothing (unchanged)'}")
     else:
         print(f"docs: not refreshed ({out} is not the repository's results/bench)")
@@ -333,9 +333,13 @@ def refresh_bench_docs(out: Path, root: Path | None = None) -> list[Path]:
 
     root = REPO_ROOT if root is None else root
     docs = root / "docs"
-    if not docs.is_dir() or out.resolve() != (root / "results" / "bench").resolve():
+    if not docs.is_dir() or not _is_repository_bench(out, root):
         return []
     return update_docs(docs, out.parent, prefix="bench/")
+
+
+def _is_repository_bench(out: Path, root: Path) -> bool:
+    return out.resolve() == (root / "results" / "bench").resolve()
 
 
 _STAMP = ("machine", "commit", "dirty")  # file-level keys, not benchmark entries

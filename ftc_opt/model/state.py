@@ -16,7 +16,6 @@ from .._validate import as_vector
 from .robot import RobotModel
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-_finite = np.isfinite
 
 
 class RobotState:
@@ -55,12 +54,8 @@ class RobotState:
 
     def update(self, q: ArrayLike, qd: ArrayLike) -> RobotState:
         """Recompute every term at (q, q̇); raises ShapeError / NonFiniteError on bad input."""
-        q_ = np.asarray(q, dtype=np.float64)
-        qd_ = np.asarray(qd, dtype=np.float64)
-        k, zero = self.k, self._zero
-        if q_.shape != (k,) or qd_.shape != (k,) or not (_finite(q_).all() and _finite(qd_).all()):
-            q_ = as_vector(q, k, "q")  # raises, naming the bad input
-            qd_ = as_vector(qd, k, "qd")
+        q_ = as_vector(q, self.k, "q")
+        qd_ = as_vector(qd, self.k, "qd")
         m, d = self._model, self._data
         self.q[:] = q_
         self.qd[:] = qd_
@@ -71,7 +66,7 @@ class RobotState:
         self.h[:] = pin.nonLinearEffects(m, d, q_, qd_)
         self.g[:] = pin.computeGeneralizedGravity(m, d, q_)
         np.subtract(self.h, self.g, out=self.b)
-        pin.forwardKinematics(m, d, q_, qd_, zero)
+        pin.forwardKinematics(m, d, q_, qd_, self._zero)
         self.x[:] = pin.updateFramePlacement(m, d, self._fid).translation
         self.Jdqd[:] = pin.getFrameClassicalAcceleration(m, d, self._fid, _LWA).linear
         pin.computeJointJacobians(m, d)  # from the placements forwardKinematics computed
