@@ -1078,12 +1078,19 @@ def test_tick_bench_gives_every_variant_the_whole_path_in_turns() -> None:
     )
     entry = data["panda"]
     assert data["rounds"] == 3
-    assert set(entry) == {"proxsuite", "proxsuite_3levels", "proxsuite_compiled", "components"}
-    for key, levels in (("proxsuite", 2), ("proxsuite_3levels", 3), ("proxsuite_compiled", 2)):
+    compiled = ("proxsuite_compiled", "proxsuite_compiled_qp")
+    assert set(entry) == {"proxsuite", "proxsuite_3levels", *compiled, "components"}
+    for key, levels in (("proxsuite", 2), ("proxsuite_3levels", 3), *((c, 2) for c in compiled)):
         e = entry[key]
         assert e["n"] == 60 and e["levels"] == levels and e["success_rate"] == 1.0
         assert 0.0 < e["median_us"] <= e["p99_us"]
         assert 0.0 < e["cpu_median_us"] <= e["cpu_p99_us"]
+        assert ("closed_form_rate" in e) is (key in compiled)
+    # near the home posture no inequality binds: closed forms there, proxsuite without them
+    assert entry["proxsuite_compiled"]["closed_form_rate"] > 0.5
+    assert entry["proxsuite_compiled_qp"]["closed_form_rate"] == 0.0
+    assert entry["proxsuite_compiled_qp"]["iterations_median"] > 0
+    assert entry["proxsuite_compiled"]["iterations_median"] == 0
     import gc
 
     assert gc.isenabled()  # paused only while timing

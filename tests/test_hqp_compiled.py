@@ -33,12 +33,14 @@ ANTICIPATED = (1,)
 FIELDS = ("H", "g", "A", "b", "C", "l", "u", "lb", "ub")
 
 
-def _pair(name: str, settings: HqpSettings | None = None) -> tuple[HierarchicalQP, CompiledGfsHqp]:
+def _pair(
+    name: str, settings: HqpSettings | None = None, *, closed_form: bool = True
+) -> tuple[HierarchicalQP, CompiledGfsHqp]:
     r = robot(name)
     index = gfs(name, ANTICIPATED)
     s = settings or HqpSettings()
     generic = gfs_hqp(r, ANTICIPATED, s, gfs_index=index)
-    fast = CompiledGfsHqp(r, ANTICIPATED, s, gfs_index=index, mode="vm")
+    fast = CompiledGfsHqp(r, ANTICIPATED, s, gfs_index=index, mode="vm", closed_form=closed_form)
     generic.reset(r.home)
     fast.reset(r.home)
     return generic, fast
@@ -79,8 +81,9 @@ def test_levels_are_the_generic_levels(shipped: str, case: str) -> None:
     Both controllers are reset before each state, so that both solvers start cold: the hand
     level's optimum is unique only through its 10⁻¹⁰ damping, below the solver's tolerance, so
     its null-space part depends on the warm start, and where the GFS level's box is widened to
-    contain it and binds, so does the command."""
-    generic, fast = _pair(shipped)
+    contain it and binds, so does the command. The closed forms are off: this compares the QPs
+    the solver is given (test_closed_form_* check the closed forms)."""
+    generic, fast = _pair(shipped, closed_form=False)
     act = _actuations(fast.k)[case]
     seen = _spy(generic)
     r = robot(shipped)
@@ -153,17 +156,24 @@ def test_ticks_it_does_not_cover_are_the_generic_controllers() -> None:
 def test_a_gfs_level_that_is_not_finite_keeps_the_hand_level() -> None:
     """At the humanoid arm's stretched posture (q = 0) the GFS residual is NaN (Λ does not
     exist): both controllers keep the hand level's solution and say that the GFS level fell
-    back."""
-    generic, fast = _pair("humanoid_arm")
+    back. With the closed forms on, the hand level is solved in closed form and its command is
+    the same hand acceleration."""
     r = robot("humanoid_arm")
     k = r.nq
     st = RobotState(r).update(np.zeros(k), np.zeros(k))
     act = JointSelection.full(k)
     xdd = np.array([0.1, 0.0, 0.0])
-    ref, res = generic.solve(st, xdd, act), fast.solve(st, xdd, act)
-    assert ref.status is HqpStatus.LOWER_LEVEL_FALLBACK and ref.fallback_level == "gfs"
-    assert res.status is ref.status and res.fallback_level == "gfs"
-    np.testing.assert_allclose(res.tau, ref.tau, atol=1e-6 * (1 + np.abs(ref.tau).max()))
+    for closed_form in (False, True):
+        generic, fast = _pair("humanoid_arm", closed_form=closed_form)
+        ref, res = generic.solve(st, xdd, act), fast.solve(st, xdd, act)
+        assert ref.status is HqpStatus.LOWER_LEVEL_FALLBACK and ref.fallback_level == "gfs"
+        assert res.status is ref.status and res.fallback_level == "gfs"
+        assert res.levels[0].closed_form is closed_form and not res.levels[1].closed_form
+        if closed_form:
+            np.testing.assert_allclose(st.J @ res.qdd, st.J @ ref.qdd, atol=1e-9)
+            np.testing.assert_allclose(res.tau, st.A @ res.qdd + st.h, atol=1e-9)
+        else:
+            np.testing.assert_allclose(res.tau, ref.tau, atol=1e-6 * (1 + np.abs(ref.tau).max()))
 
 
 def test_torque_scale_reaches_both_paths() -> None:
@@ -187,8 +197,8 @@ def test_along_a_path_warm_started_it_commands_what_the_generic_does(shipped: st
     """Without resets: both controllers warm-started by their own previous ticks along a smooth
     path of states, the actuation switching every 100 ticks (every joint, joint 1 free, locked,
     joint 2 free with joint 3 degraded). The same history gives the same statuses and the same
-    commands to the solvers' tolerance."""
-    generic, fast = _pair(shipped)
+    commands to the solvers' tolerance (closed forms off: they are the exact optima)."""
+    generic, fast = _pair(shipped, closed_form=False)
     r = robot(shipped)
     k = r.nq
     acts = list(_actuations(k).values())[:4]
@@ -212,9 +222,9 @@ def test_a_small_iteration_budget_ends_the_tick_as_the_generic_one(budget: int) 
     lower-level fallback), with 800 both are solved: the fast path reports the generic's status
     and command, a finite torque within limits and zero at the free joint, and uses at most
     one proxsuite outer iteration (max_iter_in + 1 inner ones) more than the generic (its own
-    hand solve before it hands the tick over)."""
+    hand solve before it hands the tick over). Closed forms off: they take no iterations."""
     s = HqpSettings(iteration_budget=budget)
-    generic, fast = _pair("panda", s)
+    generic, fast = _pair("panda", s, closed_form=False)
     r = robot("panda")
     st = RobotState(r)
     act = JointSelection(r.nq, (1,))
@@ -262,20 +272,26 @@ def test_settings_it_does_not_build_are_refused(name: str) -> None:
 
 
 def test_an_episode_with_a_failure_matches_the_generic_controllers() -> None:
-    """Humanoid arm in MuJoCo, joint 1 free-swinging at 0.2 s: both controllers complete the
-    episode with the same hand error (their commands differ by rounding only)."""
+    """Humanoid arm in MuJoCo, joint 1 free-swinging at 0.2 s: the controllers complete the
+    episode with the same hand error; with the closed forms off their commands differ by
+    rounding only, with them on (exact optima, the hand level's null space settled by its
+    damping) the hand error stays within 0.1 mm of the generic's."""
     r = robot("humanoid_arm")
     index = gfs("humanoid_arm", ANTICIPATED)
     x0 = hand_position(r, r.home)
     sched = FailureSchedule.single(r, [r.joint_names[1]], 0.2)
     logs = []
-    for ctrl in _pair("humanoid_arm"):
+    generic, fast = _pair("humanoid_arm", closed_form=False)
+    closed = _pair("humanoid_arm")[1]
+    for ctrl in (generic, fast, closed):
         log = run_episode(r, ctrl, Regulation(x0), sched, 0.6, gfs_index=index, progress=False)
         assert log.completed, log.halt
         assert np.all(log.tau_cmd[log.t >= 0.2 + 1e-9, 1] == 0.0)
         logs.append(log)
     err = [np.linalg.norm(log.x - log.x_d, axis=1) for log in logs]
     np.testing.assert_allclose(err[1], err[0], atol=1e-6)
+    np.testing.assert_allclose(err[2], err[0], atol=1e-4)
+    assert np.abs(err[2] - err[0]).max() > 0.0  # not the same controller to the bit
 
 
 def test_the_assembly_is_named_by_its_content() -> None:
@@ -291,3 +307,87 @@ def test_the_assembly_is_named_by_its_content() -> None:
         assert assembly_function(r, dataclasses.replace(s, **change), index).name() != name
     budget = dataclasses.replace(s, iteration_budget=s.iteration_budget + 1)
     assert assembly_function(r, budget, index).name() == name
+
+
+def _independent_optimum(p: QpProblem) -> np.ndarray:
+    """The level QP solved by DAQP (qpsolvers), cold, to tight tolerances."""
+    import qpsolvers
+
+    has_c = p.C.shape[0] > 0
+    G = np.vstack([p.C, -p.C]) if has_c else None
+    h = np.concatenate([p.u, -p.l]) if has_c else None
+    A, b = (p.A, p.b) if p.A.shape[0] else (None, None)
+    lb = np.where(np.isfinite(p.lb), p.lb, -1e9)
+    ub = np.where(np.isfinite(p.ub), p.ub, 1e9)
+    z = qpsolvers.solve_qp(p.H, p.g, G, h, A, b, lb, ub, solver="daqp", primal_tol=1e-12)
+    assert z is not None
+    return np.asarray(z)
+
+
+@pytest.mark.parametrize("shipped", SHIPPED)
+@pytest.mark.parametrize("case", list(_actuations(7)))
+def test_closed_form_levels_are_the_qp_optima(shipped: str, case: str) -> None:
+    """On random states, a level solved in closed form satisfies every constraint of its QP
+    (built by the closed-form-free twin, whose QPs test_levels_are_the_generic_levels checks)
+    and is at least as good as DAQP's optimum of it; the GFS level's closed form, on a well
+    conditioned level, is DAQP's optimum; the command is Γ = A q̈ + h of it (0 on the failed
+    joints, divided by the torque scale). Both paths occur: levels in closed form, and levels
+    whose closed form binds an inequality and goes to the solver."""
+    _, fast = _pair(shipped)
+    _, twin = _pair(shipped, closed_form=False)
+    act = _actuations(fast.k)[case]
+    r = robot(shipped)
+    k = r.nq
+    st = RobotState(r)
+    counts = {True: 0, False: 0}
+    for q, qd, xdd in random_states(shipped, 12, seed=11):
+        fast.reset(r.home)
+        twin.reset(r.home)
+        st.update(q, 0.3 * qd)
+        res = fast.solve(st, xdd, act)
+        twin.solve(st, xdd, act)  # fills the level QPs from the same data
+        assert res.found
+        z0 = fast._closed_z0.copy()
+        sx = twin._structure(act)
+        p0 = copy.deepcopy(sx.p0)
+        p1 = copy.deepcopy(sx.p1)
+        p1.b[-3:] = st.J @ z0
+        p1.lb, p1.ub = np.minimum(twin._lb[k:], z0), np.maximum(twin._ub[k:], z0)
+        for level, (p, z) in enumerate(((p0, z0), (p1, res.qdd))):
+            closed = res.levels[level].closed_form
+            counts[closed] += 1
+            if not closed:
+                continue
+            best = _independent_optimum(p)
+            assert p.violation(z) <= 1e-9
+            assert p.objective(z) <= p.objective(best) + 1e-9 * (1 + abs(p.objective(best)))
+            if level == 1:
+                np.testing.assert_allclose(z, best, atol=1e-6 * (1 + np.abs(best).max()))
+        if res.levels[1].closed_form:
+            tau = st.A @ res.qdd + st.h
+            tau[list(act.failed)] = 0.0
+            tau[list(act.actuated)] /= act.torque_scale[list(act.actuated)]
+            np.testing.assert_allclose(res.tau, tau, atol=1e-9 * (1 + np.abs(tau).max()))
+            assert res.iterations == 0
+    assert counts[True] >= 12 and counts[False] >= 1
+
+
+def test_closed_form_ticks_need_no_iterations() -> None:
+    """With one iteration per tick the QP path runs out on the hand level (task fallback);
+    ticks whose levels are in closed form are solved all the same, within the torque limits."""
+    s = HqpSettings(iteration_budget=1)
+    _, fast = _pair("panda", s)
+    r = robot("panda")
+    st = RobotState(r)
+    act = JointSelection(r.nq, (1,))
+    closed = 0
+    for q, qd, xdd in random_states("panda", 8, seed=3):
+        st.update(q, 0.3 * qd)
+        res = fast.solve(st, xdd, act)
+        if all(lv.closed_form for lv in res.levels):
+            closed += 1
+            assert res.status is HqpStatus.SOLVED and res.iterations == 0
+            assert np.all(np.abs(res.tau) <= r.tau_max) and res.tau[1] == 0.0
+        else:
+            assert res.status is not HqpStatus.SOLVED
+    assert closed >= 4

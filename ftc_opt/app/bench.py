@@ -122,8 +122,11 @@ def bench_hqp_tick(
 ) -> dict[str, Any]:
     """Whole HQP tick: RobotState.update + HierarchicalQP.compute (bounds, GFS residual and
     Jacobians, every level solved), per robot and QP backend, along a smooth path of states;
-    also ``proxsuite_3levels`` (a third, joint-damping level) and ``proxsuite_compiled``
-    (:class:`~ftc_opt.control.hqp.CompiledGfsHqp`, its assembly built in ``assembly_mode``).
+    also ``proxsuite_3levels`` (a third, joint-damping level), ``proxsuite_compiled``
+    (:class:`~ftc_opt.control.hqp.CompiledGfsHqp`, the ``hqp_gfs`` method, its assembly built
+    in ``assembly_mode``) and ``proxsuite_compiled_qp`` (the same with its closed forms off, so
+    that every level goes to proxsuite); the compiled entries give ``closed_form_rate``, the
+    fraction of ticks whose every level was solved in closed form.
 
     The variants take turns: the path is cut into ``rounds`` parts, and every variant runs one
     part before any runs the next (each keeping its own controller and warm starts along the
@@ -158,15 +161,21 @@ def bench_hqp_tick(
         for key, backend, settings in variants:
             ctrls[key] = gfs_hqp(robot, [1], settings, backend=backend, gfs_index=index)
         if "proxsuite" in ctrls:  # the default controller, its levels from one compiled function
-            ctrls["proxsuite_compiled"] = CompiledGfsHqp(
-                robot, [1], HqpSettings(), gfs_index=index, mode=assembly_mode
-            )
+            for key, closed_form in (
+                ("proxsuite_compiled", True),
+                ("proxsuite_compiled_qp", False),
+            ):
+                ctrls[key] = CompiledGfsHqp(
+                    robot, [1], HqpSettings(), gfs_index=index, mode=assembly_mode,
+                    closed_form=closed_form,
+                )  # fmt: skip
         for ctrl in ctrls.values():
             ctrl.reset(robot.home)
         samples = {key: np.empty(len(states)) for key in ctrls}
         cpu_us = {key: np.empty(len(states)) for key in ctrls}
         qp_us = {key: np.empty(len(states)) for key in ctrls}
         found = dict.fromkeys(ctrls, 0)
+        closed = dict.fromkeys(ctrls, 0)
         iters: dict[str, list[int]] = {key: [] for key in ctrls}
         clock, cpu = time.perf_counter_ns, time.thread_time_ns
         cuts = np.linspace(0, len(states), rounds + 1).astype(int)
@@ -184,6 +193,7 @@ def bench_hqp_tick(
                         res = ctrl.last_result
                         assert res is not None
                         found[key] += res.found
+                        closed[key] += all(lv.closed_form for lv in res.levels)
                         iters[key].append(sum(lv.iterations for lv in res.levels))
                         qp_us[key][i] = sum(lv.solve_us for lv in res.levels)
         for key, ctrl in ctrls.items():
@@ -197,6 +207,8 @@ def bench_hqp_tick(
                 "success_rate": found[key] / len(states),
                 "iterations_median": float(np.median(iters[key])),
             }
+            if isinstance(ctrl, CompiledGfsHqp):
+                entry[key]["closed_form_rate"] = closed[key] / len(states)
         entry["components"] = {
             "numeric_terms": time_calls(partial(st.update, robot.home, np.zeros(robot.nq)), n),
             "gfs_residual_and_jacobians": time_calls(

@@ -244,8 +244,11 @@ def bench_table(data: dict[str, Any], name: str) -> str:
         if "qp_solves_median_us" in e:
             extra = (
                 f" (QP solves {e['qp_solves_median_us']:.0f} µs over {e['levels']} "
-                f"levels, success {e['success_rate']:.3f})"
+                f"levels, success {e['success_rate']:.3f}"
             )
+            if "closed_form_rate" in e:
+                extra += f", every level in closed form {e['closed_form_rate']:.3f}"
+            extra += ")"
         line = f"| {robot} | {key}{extra} | {e['median_us']:.1f} µs | {e['p99_us']:.1f} µs |"
         if cpu:
             line += "".join(

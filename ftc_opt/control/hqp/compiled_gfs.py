@@ -23,6 +23,19 @@ ones, the torque rows of the actuated ones), solves the hand level, then the GFS
 J q̈ = J q̈₀ kept and its box widened to contain q̈₀, and forms τ from q̈ as
 :func:`~.solver.joint_command` does.
 
+Most ticks need no QP solver. The same function also gives each level's optimum under its
+equalities alone, in closed form (:mod:`.closed_form`: Cholesky factors and a Schur complement,
+unrolled into the generated C), and tests it against the level's inequalities: when the hand
+level's optimum satisfies its box and torque rows, it is that QP's optimum (the QP is strictly
+convex and the KKT conditions hold with zero inequality multipliers), and the same for the GFS
+level, whose closed form keeps J q̈ = J q̈₀ of the closed-form q̈₀. A level solved so reports
+``closed_form`` (0 iterations); the first level whose closed form binds an inequality or
+misses the tolerance (:data:`CLOSED_FORM_TOLERANCE`) goes to the QP solver, and so do the
+levels below it. The closed form is the QP's exact optimum, where the solver stops within its
+tolerance: the hand level's 10⁻¹⁰ uniqueness damping, below that tolerance, then settles its
+null-space part (towards −K_d q̇) where the warm-started solver leaves it where it started.
+``closed_form=False`` solves every level with the QP solver.
+
 The two paths round differently and their solvers stop within tolerance, so from the same
 history (both cold, say) their commands agree to about 10⁻⁵ N m, not to the bit. They do not
 share warm starts: a tick handed to the generic advances its solvers, not this one's. Where a
@@ -65,12 +78,17 @@ from ...model.state import RobotState
 from ...qp import QpProblem, QpSolution, QpStatus, make_backend
 from ...trajectories import TaskReference
 from ..base import Controller
+from .closed_form import all_true, equality_qp
 from .limits import SelfMotionSpeedLimit, _CasadiOps, _limit_bounds
 from .preset import HqpSettings, gfs_hqp
 from .solver import HqpResult, HqpStatus, LevelResult, _outer_limit
 
 Array = NDArray[np.float64]
 _sum = np.add.reduce
+
+CLOSED_FORM_TOLERANCE = 1e-7
+"""KKT residual (∞-norm) up to which a level's closed form counts as solved: the absolute
+tolerance of :class:`~ftc_opt.qp.ProxsuiteBackend`, the solver it stands in for."""
 
 #: HqpSettings fields that add levels or limits the compiled assembly does not build, with
 #: the value it needs.
@@ -98,11 +116,20 @@ def check_supported(settings: HqpSettings) -> None:
         )
 
 
-def assembly_function(robot: RobotModel, s: HqpSettings, index: GfsIndex) -> ca.Function:
+def assembly_function(
+    robot: RobotModel, s: HqpSettings, index: GfsIndex, tolerance: float = CLOSED_FORM_TOLERANCE
+) -> ca.Function:
     """The symbolic assembly of both levels (module docstring): inputs (q, q̇, ẍ*, J, J̇q̇, ẍ_f,
-    D_q, D_q̇, v, covered), outputs ``level0`` = [vec H₀; g₀; ẍ* − J̇q̇], ``level1`` = [vec H₁;
-    g₁; vec G; c], ``lb`` = [lb₀; lb₁], ``ub`` = [ub₀; ub₁] (vec: column-major). Its size does
-    not grow with the GFS's expressions, which stay in the index's own compiled function."""
+    D_q, D_q̇, v, covered, A, h, and the 0/1 masks ``free`` and ``locked``, ``tau_lim`` and the
+    torque ``scale``, 1 on failed joints), outputs ``level0`` = [vec H₀; g₀; ẍ* − J̇q̇],
+    ``level1`` = [vec H₁; g₁; vec G; c], ``lb`` = [lb₀; lb₁], ``ub`` = [ub₀; ub₁] (vec:
+    column-major) and ``closed`` = [ok₀; ok₁; q̈₀; q̈₁; τ; ‖J q̈₀ − (ẍ* − J̇q̇)‖; ‖G q̈₁ − c‖]:
+    both levels' equality-constrained optima (:func:`~.closed_form.equality_qp`, the GFS
+    level's with J q̈ = J q̈₀ of the closed-form q̈₀), the command of q̈₁, and okᵢ = 1 when
+    level i's and the levels above have a KKT residual ≤ ``tolerance`` and satisfy their
+    boxes (the GFS level's widened to q̈₀) and torque rows, that is when they are the levels'
+    QP optima. Its size does not grow with the GFS's expressions, which stay in the index's own
+    compiled function."""
     k, m = robot.nq, index.residual_size
     q, qd, xdd = ca.SX.sym("q", k), ca.SX.sym("qd", k), ca.SX.sym("xdd", 3)
     J, Jdqd = ca.SX.sym("J", 3, k), ca.SX.sym("Jdqd", 3)
@@ -137,8 +164,30 @@ def assembly_function(robot: RobotModel, s: HqpSettings, index: GfsIndex) -> ca.
     v_lb = ca.fmin((-v - qd) / dt, s.brake_acceleration)
     v_ub = ca.fmax((v - qd) / dt, -s.brake_acceleration)
     lb1, ub1 = ca.fmax(ca.fmax(lb0, lb_sm), v_lb), ca.fmin(ca.fmin(ub0, ub_sm), v_ub)
+    # both levels in closed form (closed_form.py), for the ticks on which no inequality binds
+    M, h = ca.SX.sym("A", k, k), ca.SX.sym("h", k)
+    free, locked = ca.SX.sym("free", k), ca.SX.sym("locked", k)
+    tau_lim, scale = ca.SX.sym("tau_lim", k), ca.SX.sym("scale", k)
+    actuated = 1.0 - free - locked
+    E0 = ca.mtimes(ca.diag(free), M) + ca.diag(locked)  # A_F q̈ = −h_F, q̈_L = 0
+    z0, _, res0 = equality_qp(H0, g0, E0, -free * h, actuated)
+    E1 = ca.vertcat(E0, J)  # and J q̈ = J q̈₀
+    b1 = ca.vertcat(-free * h, ca.mtimes(J, z0))
+    z1, _, res1 = equality_qp(H1, g1, E1, b1, ca.vertcat(actuated, ca.DM.zeros(3)))
+
+    def feasible(z: ca.SX, res: ca.SX, lb: ca.SX, ub: ca.SX) -> ca.SX:
+        tau = ca.mtimes(M, z) + h
+        torque_ok = ca.if_else(actuated > 0.5, ca.fabs(tau) <= tau_lim, 1.0)
+        return all_true(ca.vertcat(res <= tolerance, lb <= z, z <= ub, torque_ok))
+
+    ok0 = feasible(z0, res0, lb0, ub0)
+    ok1 = ok0 * feasible(z1, res1, ca.fmin(lb1, z0), ca.fmax(ub1, z0))
+    tau1 = ca.fmin(ca.fmax(ca.mtimes(M, z1) + h, -tau_lim), tau_lim)
+    command = ca.if_else(actuated > 0.5, tau1 / scale, 0.0)
+    e0, e1 = ca.mtimes(J, z0) - d0, ca.mtimes(G, z1) - c
+    closed = ca.vertcat(ok0, ok1, z0, z1, command, ca.norm_2(e0), ca.norm_2(e1))
     vec = ca.vec
-    ins = [q, qd, xdd, J, Jdqd, r, Dq, Dqd, v, covered]
+    ins = [q, qd, xdd, J, Jdqd, r, Dq, Dqd, v, covered, M, h, free, locked, tau_lim, scale]
     outs = [
         ca.densify(o)
         for o in (
@@ -146,10 +195,12 @@ def assembly_function(robot: RobotModel, s: HqpSettings, index: GfsIndex) -> ca.
             ca.vertcat(vec(H1), g1, vec(G), c),
             ca.vertcat(lb0, lb1),
             ca.vertcat(ub0, ub1),
+            closed,
         )
     ]
-    names = (["q", "qd", "xdd", "J", "Jdqd", "r", "Dq", "Dqd", "v", "covered"],
-             ["level0", "level1", "lb", "ub"])  # fmt: skip
+    names = (["q", "qd", "xdd", "J", "Jdqd", "r", "Dq", "Dqd", "v", "covered",
+              "A", "h", "free", "locked", "tau_lim", "scale"],
+             ["level0", "level1", "lb", "ub", "closed"])  # fmt: skip
     # The name must be a function of the content only (it names the C symbol and the cache
     # file): a digest of the function itself, so every setting and limit it reads is in it.
     content = ca.Function("hqp_gfs_assembly", ins, outs, *names).serialize()
@@ -160,12 +211,16 @@ def assembly_function(robot: RobotModel, s: HqpSettings, index: GfsIndex) -> ca.
 @dataclass
 class _Structure:
     """What one actuation fixes: the levels' QPs (their equality and torque rows sized for it),
-    the self-motion speed bounds and the joints the limit box covers."""
+    the self-motion speed bounds, the joints the limit box covers, and the closed form's masks
+    (free, locked) and torque scale (1 on the failed joints)."""
 
     p0: QpProblem
     p1: QpProblem
     v: Array
     covered: Array
+    free: Array
+    locked: Array
+    scale: Array
     full: bool  # every joint actuated
 
 
@@ -178,6 +233,8 @@ class CompiledGfsHqp(Controller):
         backend: ``"proxsuite"`` or a qpsolvers name, for both levels (and the generic path).
         mode: ``"auto"`` (C when a compiler exists, else CasADi's virtual machine), ``"c"``
             or ``"vm"`` (:class:`~ftc_opt.compiled.FastFunction`).
+        closed_form: take both levels' closed-form optima when no inequality binds (module
+            docstring); False solves every tick with ``backend``.
     """
 
     name = "hqp_gfs"
@@ -192,6 +249,7 @@ class CompiledGfsHqp(Controller):
         backend: str = "proxsuite",
         gfs_index: GfsIndex | None = None,
         mode: Mode = "auto",
+        closed_form: bool = True,
     ) -> None:
         s = settings or HqpSettings()
         check_supported(s)
@@ -203,6 +261,7 @@ class CompiledGfsHqp(Controller):
         not cover (module docstring); it holds the torque scale and the torque demand."""
         self.anticipated = index.selection
         self.backend_name = backend
+        self.closed_form = bool(closed_form)
         speed = [lim for lim in self.generic.limits if isinstance(lim, SelfMotionSpeedLimit)]
         self._speed = speed[0] if speed else None
         self.index = index
@@ -214,9 +273,10 @@ class CompiledGfsHqp(Controller):
             self._fun.share_input(i, out)
         ins = self._fun.inputs
         self._q, self._qd, self._xdd, J, self._Jdqd = ins[:5]
-        self._v_in, self._covered_in = ins[8:]
+        self._v_in, self._covered_in, self._A_in, self._h_in = ins[8:12]
+        self._free_in, self._locked_in, self._tau_lim_in, self._scale_in = ins[12:]
         self._J = J.reshape(k, 3)  # J's column-major buffer, seen as Jᵀ
-        self._level0, self._level1, lb, ub = self._fun.outputs
+        self._level0, self._level1, lb, ub, closed = self._fun.outputs
         kk = k * k
         self._H0, self._g0 = self._level0[:kk].reshape(k, k), self._level0[kk : kk + k]
         self._d0 = self._level0[kk + k :]
@@ -224,6 +284,9 @@ class CompiledGfsHqp(Controller):
         at = kk + k + m * k
         self._G, self._c = self._level1[kk + k : at].reshape(k, m).T, self._level1[at:]
         self._lb, self._ub = lb, ub
+        self._closed = closed
+        self._closed_z0, self._closed_z1 = closed[2 : 2 + k], closed[2 + k : 2 + 2 * k]
+        self._closed_tau = closed[2 + 2 * k : 2 + 3 * k]
         self._lb1, self._ub1 = np.zeros(k), np.zeros(k)
         self._tau_lim_base = robot.tau_max.copy()
         self._tau_lim = robot.tau_max.copy()
@@ -254,6 +317,7 @@ class CompiledGfsHqp(Controller):
         """Per-joint torque-limit scale in [0, 1] (:meth:`HierarchicalQP.set_torque_scale`)."""
         self.generic.set_torque_scale(scale)
         self._tau_lim_base[:] = self.generic.torque_scale * self.robot.tau_max
+        self._inputs_of = None  # the closed form's torque limits change
 
     @property
     def takes_torque_demand(self) -> bool:
@@ -299,30 +363,44 @@ class CompiledGfsHqp(Controller):
         v[ix.locked] = np.inf  # q̈_L = 0 is an equality: no box
         covered = np.zeros(k)  # JointLimit: no box on failed joints (locked ones with the box)
         covered[ix.actuated if not self.settings.failed_joint_box else list(act.unlocked)] = 1.0
-        sx = self._structures[act] = _Structure(p0, p1, v, covered, n_u == k)
+        free, locked = np.zeros(k), np.zeros(k)
+        free[ix.free], locked[ix.locked] = 1.0, 1.0
+        scale = np.where(act.mask, 1.0, act.torque_scale)
+        sx = self._structures[act] = _Structure(p0, p1, v, covered, free, locked, scale, n_u == k)
         self._last = (act, sx)
         return sx
 
-    def _build(self, st: RobotState, xdd_star: Array, actuation: JointSelection) -> _Structure:
-        """Evaluate the assembly at this state and fill both levels' actuation rows; the GFS
-        level's J q̈ = J q̈₀ and its box's widening to q̈₀ wait for the hand level's q̈₀."""
+    def _evaluate(self, st: RobotState, xdd_star: Array, actuation: JointSelection) -> _Structure:
+        """Evaluate the assembly at this state (both levels' data and their closed forms)."""
         sx = self._structure(actuation)
         self._q[:] = st.q
         self._qd[:] = st.qd
         self._xdd[:] = xdd_star
         np.copyto(self._J, st.J.T)
         self._Jdqd[:] = st.Jdqd
+        self._A_in[:] = st.A.ravel()  # symmetric: its row-major order is its column-major one
+        self._h_in[:] = st.h
         self.index.residual_and_jacobians(st.q, st.qd, xdd_star)  # into the shared inputs
-        if sx is not self._inputs_of:  # the inputs an actuation fixes
-            self._v_in[:] = sx.v
-            self._covered_in[:] = sx.covered
-            self._inputs_of = sx
-        self._fun.evaluate()
         tau_lim = self._tau_lim
         if actuation.scale:
             np.multiply(self._tau_lim_base, actuation.torque_scale, out=tau_lim)
         else:
             tau_lim[:] = self._tau_lim_base
+        if sx is not self._inputs_of:  # the inputs an actuation (and the torque scale) fix
+            self._v_in[:] = sx.v
+            self._covered_in[:] = sx.covered
+            self._free_in[:] = sx.free
+            self._locked_in[:] = sx.locked
+            self._tau_lim_in[:] = tau_lim
+            self._scale_in[:] = sx.scale
+            self._inputs_of = sx
+        self._fun.evaluate()
+        return sx
+
+    def _fill_rows(self, st: RobotState, actuation: JointSelection, sx: _Structure) -> None:
+        """Fill both levels' actuation rows for the QP solver; the GFS level's J q̈ = J q̈₀ and
+        its box's widening to q̈₀ wait for the hand level's q̈₀."""
+        tau_lim = self._tau_lim
         ix = actuation.index
         n_f, p0, p1 = ix.free.shape[0], sx.p0, sx.p1
         if n_f:
@@ -341,7 +419,6 @@ class CompiledGfsHqp(Controller):
             h_U = st.h[U]
             np.subtract(self._neg_tau_lim[U], h_U, out=p0.l)
             np.subtract(tau_lim[U], h_U, out=p0.u)
-        return sx
 
     def _command(self, st: RobotState, z: Array, act: JointSelection) -> tuple[Array, Array]:
         """(q̈, τ) of a solution, as :func:`~.solver.joint_command` (z finite here): Γ = A q̈ + h,
@@ -369,29 +446,59 @@ class CompiledGfsHqp(Controller):
         self.last_result = res
         return res
 
+    def _closed_level(self, i: int) -> LevelResult:
+        """Level i's result when its closed form is its optimum."""
+        residual = float(self._closed[2 + 3 * self.k + i])
+        return LevelResult(self.generic.level_names[i], True, QpStatus.SOLVED, residual, 0, 0.0,
+                           closed_form=True)  # fmt: skip
+
+    def _closed_form_result(self, t0: int) -> HqpResult:
+        """The tick's result when both levels' closed forms are their optima (no QP solved)."""
+        levels = [self._closed_level(0), self._closed_level(1)]
+        res = HqpResult(
+            found=True,
+            status=HqpStatus.SOLVED,
+            fallback_level=None,
+            qdd=self._closed_z1.copy(),
+            tau=self._closed_tau.copy(),
+            levels=levels,
+            limit_slack=0.0,
+            total_us=(time.perf_counter_ns() - t0) / 1e3,
+            iterations=0,
+        )
+        self.last_result = res
+        return res
+
     def solve(self, st: RobotState, xdd_star: Array, actuation: JointSelection) -> HqpResult:
         """Both levels at the current state; never raises (module docstring)."""
         t0 = time.perf_counter_ns()
         budget = self.generic.iteration_budget
         if self.generic.demand.joint is not None:
             return self._generic(st, xdd_star, actuation, budget, 0, t0)
-        sx = self._build(st, xdd_star, actuation)
-        # finite hand data mean a finite q (through J), q̇ and ẍ*, and so boxes without NaN
-        if not math.isfinite(float(_sum(self._level0))) or (sx.p0.lb > sx.p0.ub).any():
-            return self._generic(st, xdd_star, actuation, budget, 0, t0)
-        sol0 = self._b0.solve(sx.p0, _outer_limit(self._b0, budget))
-        remaining = budget - sol0.iterations
-        if not sol0.found:
-            return self._generic(st, xdd_star, actuation, remaining, sol0.iterations, t0)
-        z0 = sol0.z
+        sx = self._evaluate(st, xdd_star, actuation)
+        closed = self.closed_form and self._closed[0] == 1.0
+        if closed and self._closed[1] == 1.0:
+            return self._closed_form_result(t0)
+        self._fill_rows(st, actuation, sx)
         k, n_eq = self.k, sx.p1.A.shape[0]
-        J = st.J
-        sx.p1.A[n_eq - 3 :] = J
-        achieved = np.matmul(J, z0, out=sx.p1.b[n_eq - 3 :])
-        err0 = achieved - self._d0
         names = self.generic.level_names
-        levels = [LevelResult(names[0], True, sol0.code, math.sqrt(float(err0 @ err0)),
-                              sol0.iterations, sol0.solve_us)]  # fmt: skip
+        if closed:  # the hand level in closed form, the GFS level by the solver
+            z0, iterations0, levels = self._closed_z0, 0, [self._closed_level(0)]
+        else:
+            # finite hand data mean a finite q (through J), q̇ and ẍ*, so boxes without NaN
+            if not math.isfinite(float(_sum(self._level0))) or (sx.p0.lb > sx.p0.ub).any():
+                return self._generic(st, xdd_star, actuation, budget, 0, t0)
+            sol0 = self._b0.solve(sx.p0, _outer_limit(self._b0, budget))
+            if not sol0.found:
+                remaining = budget - sol0.iterations
+                return self._generic(st, xdd_star, actuation, remaining, sol0.iterations, t0)
+            z0, iterations0 = sol0.z, sol0.iterations
+            err0 = st.J @ z0 - self._d0
+            levels = [LevelResult(names[0], True, sol0.code, math.sqrt(float(err0 @ err0)),
+                                  sol0.iterations, sol0.solve_us)]  # fmt: skip
+        remaining = budget - iterations0
+        sx.p1.A[n_eq - 3 :] = st.J
+        np.matmul(st.J, z0, out=sx.p1.b[n_eq - 3 :])
         if not math.isfinite(float(_sum(self._level1))):
             sol1 = QpSolution(False, "not finite", np.zeros(k), code=QpStatus.NOT_FINITE)
         elif remaining <= 0:
@@ -419,7 +526,7 @@ class CompiledGfsHqp(Controller):
             levels=levels,
             limit_slack=0.0,
             total_us=(time.perf_counter_ns() - t0) / 1e3,
-            iterations=sol0.iterations + sol1.iterations,
+            iterations=iterations0 + sol1.iterations,
         )
         self.last_result = res
         return res

@@ -151,7 +151,10 @@ class HqpStatus(enum.Enum):
 @dataclass(frozen=True)
 class LevelResult:
     """One level's solve: its name, the QP outcome, the residual ‖C q̈ − d‖ of its stacked
-    least-squares rows at the solution (NaN if not solved), iterations and wall time (µs)."""
+    least-squares rows at the solution (NaN if not solved), iterations and wall time (µs).
+    ``closed_form`` is True when the level was solved without a QP solver, by its
+    equality-constrained optimum satisfying every inequality
+    (:class:`~.compiled_gfs.CompiledGfsHqp`): 0 iterations, its time in the assembly's."""
 
     name: str
     found: bool
@@ -159,6 +162,7 @@ class LevelResult:
     residual: float
     iterations: int
     solve_us: float
+    closed_form: bool = False
 
 
 @dataclass
