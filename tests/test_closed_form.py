@@ -7,7 +7,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from ftc_opt.control.hqp.closed_form import all_true, cholesky, cholesky_solve, equality_qp
+from ftc_opt.control.hqp.closed_form import all_true, box_qp, cholesky, cholesky_solve, equality_qp
 
 N, M = 6, 4
 
@@ -75,3 +75,37 @@ def test_all_true() -> None:
     assert float(f([0.0, 1.0, -2.0])) == 1.0
     assert float(f([0.0, 1.5, -2.0])) == 0.0
     assert float(f([0.0, np.nan, -2.0])) == 0.0
+
+
+def test_box_qp_is_the_box_constrained_optimum_when_it_says_so() -> None:
+    """On random problems with one equality row and bounds that cut the unconstrained optimum,
+    a result flagged ok is DAQP's optimum of the box-constrained QP (none is flagged ok that
+    is not). These problems cut hard: about half are flagged ok within two rounds, nearly all
+    of them with bounds held (so the rounds are exercised)."""
+    import qpsolvers
+
+    H, g = ca.SX.sym("H", N, N), ca.SX.sym("g", N)
+    E, b, pad = ca.SX.sym("E", M, N), ca.SX.sym("b", M), ca.SX.sym("pad", M)
+    lb, ub = ca.SX.sym("lb", N), ca.SX.sym("ub", N)
+    z, res, ok = box_qp(H, g, E, b, pad, lb, ub, 2, 1e-9)
+    f = ca.Function("box_qp", [H, g, E, b, pad, lb, ub], [z, res, ok])
+    rng = np.random.default_rng(7)
+    on = np.array([1.0, 0.0, 0.0, 0.0])
+    flagged = held = 0
+    for _ in range(60):
+        X = rng.standard_normal((N, N))
+        Hn = X @ X.T + 0.1 * np.eye(N)
+        gn = rng.standard_normal(N) * 3
+        En, bn = rng.standard_normal((M, N)) * on[:, None], rng.standard_normal(M) * on
+        lo, hi = -np.abs(rng.standard_normal(N)), np.abs(rng.standard_normal(N))
+        lo[0], hi[1] = -np.inf, np.inf  # unbounded sides are allowed
+        zz, rr, oo = (np.array(o).ravel() for o in f(Hn, gn, En, bn, 1.0 - on, lo, hi))
+        best = qpsolvers.solve_qp(Hn, gn, A=En[:1], b=bn[:1], lb=np.maximum(lo, -1e9),
+                                  ub=np.minimum(hi, 1e9), solver="daqp")  # fmt: skip
+        assert best is not None
+        if oo[0] == 1.0:
+            flagged += 1
+            held += bool(np.any((zz == lo) | (zz == hi)))
+            np.testing.assert_allclose(zz, best, atol=1e-7)
+            assert rr[0] <= 1e-9
+    assert flagged >= 20 and held >= 10

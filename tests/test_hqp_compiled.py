@@ -327,12 +327,16 @@ def _independent_optimum(p: QpProblem) -> np.ndarray:
 @pytest.mark.parametrize("shipped", SHIPPED)
 @pytest.mark.parametrize("case", list(_actuations(7)))
 def test_closed_form_levels_are_the_qp_optima(shipped: str, case: str) -> None:
+    _check_closed_form_levels(shipped, case)
+
+
+def _check_closed_form_levels(shipped: str, case: str) -> int:
     """On random states, a level solved in closed form satisfies every constraint of its QP
     (built by the closed-form-free twin, whose QPs test_levels_are_the_generic_levels checks)
     and is at least as good as DAQP's optimum of it; the GFS level's closed form, on a well
     conditioned level, is DAQP's optimum; the command is Γ = A q̈ + h of it (0 on the failed
-    joints, divided by the torque scale). Both paths occur: levels in closed form, and levels
-    whose closed form binds an inequality and goes to the solver."""
+    joints, divided by the torque scale). Levels whose bounds bind are among them (held by
+    the closed form's rounds, where DAQP's optimum has active bounds)."""
     _, fast = _pair(shipped)
     _, twin = _pair(shipped, closed_form=False)
     act = _actuations(fast.k)[case]
@@ -340,6 +344,7 @@ def test_closed_form_levels_are_the_qp_optima(shipped: str, case: str) -> None:
     k = r.nq
     st = RobotState(r)
     counts = {True: 0, False: 0}
+    held = 0  # closed-form levels with a bound active
     for q, qd, xdd in random_states(shipped, 12, seed=11):
         fast.reset(r.home)
         twin.reset(r.home)
@@ -360,6 +365,7 @@ def test_closed_form_levels_are_the_qp_optima(shipped: str, case: str) -> None:
                 continue
             best = _independent_optimum(p)
             assert p.violation(z) <= 1e-9
+            held += bool(np.any((z == p.lb) | (z == p.ub)))
             assert p.objective(z) <= p.objective(best) + 1e-9 * (1 + abs(p.objective(best)))
             if level == 1:
                 np.testing.assert_allclose(z, best, atol=1e-6 * (1 + np.abs(best).max()))
@@ -369,7 +375,38 @@ def test_closed_form_levels_are_the_qp_optima(shipped: str, case: str) -> None:
             tau[list(act.actuated)] /= act.torque_scale[list(act.actuated)]
             np.testing.assert_allclose(res.tau, tau, atol=1e-9 * (1 + np.abs(tau).max()))
             assert res.iterations == 0
-    assert counts[True] >= 12 and counts[False] >= 1
+    assert counts[True] >= 12
+    return held
+
+
+def test_closed_form_levels_with_held_bounds_occur() -> None:
+    """The rounds that hold bounds are exercised by the test above (not vacuous)."""
+    held = sum(
+        _check_closed_form_levels(shipped, case) for shipped in SHIPPED for case in ("full", "free")
+    )
+    assert held >= 3
+
+
+def test_a_level_whose_closed_form_is_not_its_optimum_is_the_qp_paths() -> None:
+    """With 5 % of the torque, the torque rows bind: the closed forms are not the optima, the
+    tick goes to proxsuite, and its command is the closed-form-free twin's, bit for bit (the
+    same QPs from the same warm start)."""
+    _, fast = _pair("panda")
+    _, twin = _pair("panda", closed_form=False)
+    r = robot("panda")
+    for ctrl in (fast, twin):
+        ctrl.set_torque_scale(np.full(r.nq, 0.05))
+    st = RobotState(r)
+    act = JointSelection(r.nq, (1,))
+    solver = 0
+    for q, qd, xdd in random_states("panda", 8, seed=4):
+        st.update(q, 0.3 * qd)
+        res, ref = fast.solve(st, xdd, act), twin.solve(st, xdd, act)
+        if not res.levels[0].closed_form:
+            solver += 1
+            assert res.status is ref.status
+            np.testing.assert_array_equal(res.tau, ref.tau)
+    assert solver >= 4
 
 
 def test_closed_form_ticks_need_no_iterations() -> None:

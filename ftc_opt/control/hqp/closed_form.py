@@ -12,8 +12,10 @@ linearly independent; otherwise its Cholesky factor takes the square root of a n
 number and the solution is NaN, which every feasibility test below reads as "no".
 
 When such a z also satisfies a QP's inequalities, it is that QP's optimum (convexity: the KKT
-conditions hold with zero multipliers on the inequalities), which is what
-:class:`~.compiled_gfs.CompiledGfsHqp` uses to skip the QP solver on most ticks. The KKT
+conditions hold with zero multipliers on the inequalities). Bounds on z are handled by
+guessing the active ones (:func:`box_qp`): held bounds are equality rows whose multipliers must
+have the sign of an active bound. :class:`~.compiled_gfs.CompiledGfsHqp` uses this to skip the
+QP solver on most ticks. The KKT
 residual ‖(H z + g + Eᵀ λ, E z − b)‖∞ is returned so that a caller can hold the closed form to
 the same tolerance as its QP solver (rounding grows with the condition of H and S).
 """
@@ -50,22 +52,82 @@ def cholesky_solve(L: ca.SX, B: ca.SX) -> ca.SX:
     return X
 
 
+def _solve_rows(
+    H: ca.SX, g: ca.SX, z_bar: ca.SX, W: ca.SX, E: ca.SX, b: ca.SX, pad: ca.SX
+) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """(z, λ, residual) from z̄ = −H⁻¹g and W = H⁻¹Eᵀ (module docstring)."""
+    S = ca.mtimes(E, W) + ca.diag(pad)
+    lam = cholesky_solve(cholesky(S), ca.mtimes(E, z_bar) - b)
+    z = z_bar - ca.mtimes(W, lam)
+    return z, lam, _residual(H, g, E, b, z, lam)
+
+
+def _residual(H: ca.SX, g: ca.SX, E: ca.SX, b: ca.SX, z: ca.SX, lam: ca.SX) -> ca.SX:
+    """‖(H z + g + Eᵀλ, E z − b)‖∞."""
+    dual = ca.mtimes(H, z) + g + ca.mtimes(E.T, lam)
+    primal = ca.mtimes(E, z) - b
+    return ca.fmax(ca.mmax(ca.fabs(dual)), ca.mmax(ca.fabs(primal)) if E.shape[0] else 0.0)
+
+
 def equality_qp(H: ca.SX, g: ca.SX, E: ca.SX, b: ca.SX, pad: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
     """(z, λ, residual) of ``min ½ zᵀHz + gᵀz s.t. E z = b`` (module docstring): E is m × n,
     ``pad`` (m) is 1 on rows switched off (whose E row and b entry must be 0) and 0 on the
     others; ``residual`` is the KKT residual's ∞-norm."""
+    Y = cholesky_solve(cholesky(H), ca.horzcat(-g, E.T))
+    return _solve_rows(H, g, Y[:, 0], Y[:, 1:], E, b, pad)
+
+
+def box_qp(
+    H: ca.SX,
+    g: ca.SX,
+    E: ca.SX,
+    b: ca.SX,
+    pad: ca.SX,
+    lb: ca.SX,
+    ub: ca.SX,
+    rounds: int,
+    tolerance: float,
+) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """(z, residual, ok) for ``min ½ zᵀHz + gᵀz s.t. E z = b, lb ≤ z ≤ ub`` by guessing which
+    bounds are active (E, b, pad as :func:`equality_qp`; ±∞ bounds allowed).
+
+    Round 0 takes no bound active. Each of the ``rounds`` further rounds holds at their bound
+    the variables that the previous round put past one, keeps the bounds it held whose
+    multiplier has the sign of an active bound (μ ≥ 0 on an upper bound, ≤ 0 on a lower one)
+    and releases the others. A round is the QP's optimum when its KKT residual is within
+    ``tolerance``, every variable is within its bounds and every held bound's multiplier has
+    the right sign: these are the KKT conditions of the box-constrained problem, which are
+    sufficient since it is convex. ``z`` is the first such round's solution and ``ok`` = 1,
+    or, when no round is, the last round's and ``ok`` = 0 (the caller then needs a QP solver).
+    """
     n, m = H.shape[0], E.shape[0]
-    L = cholesky(H)
-    Y = cholesky_solve(L, ca.horzcat(-g, E.T))
-    z_bar, W = Y[:, 0], Y[:, 1:]
-    S = ca.mtimes(E, W) + ca.diag(pad)
-    lam = cholesky_solve(cholesky(S), ca.mtimes(E, z_bar) - b)
-    z = z_bar - ca.mtimes(W, lam)
-    dual = ca.mtimes(H, z) + g + ca.mtimes(E.T, lam)
-    primal = ca.mtimes(E, z) - b
-    residual = ca.fmax(ca.mmax(ca.fabs(dual)), ca.mmax(ca.fabs(primal)) if m else 0.0)
-    assert z.shape == (n, 1)
-    return z, lam, residual
+    Y = cholesky_solve(cholesky(H), ca.horzcat(-g, E.T, ca.DM.eye(n)))
+    z_bar, W_E, H_inv = Y[:, 0], Y[:, 1 : 1 + m], Y[:, 1 + m :]
+    up, lo = ca.SX.zeros(n), ca.SX.zeros(n)
+    found: list[tuple[ca.SX, ca.SX, ca.SX]] = []
+    for r in range(rounds + 1):
+        if r == 0:
+            z, lam, res = _solve_rows(H, g, z_bar, W_E, E, b, pad)
+            mu = ca.SX.zeros(n)
+        else:
+            held = up + lo
+            bound = ca.if_else(up > 0.5, ub, ca.if_else(lo > 0.5, lb, 0.0))
+            E_r, b_r = ca.vertcat(E, ca.diag(held)), ca.vertcat(b, bound)
+            W = ca.horzcat(W_E, ca.mtimes(H_inv, ca.diag(held)))
+            z, lam, _ = _solve_rows(H, g, z_bar, W, E_r, b_r, ca.vertcat(pad, 1.0 - held))
+            z = ca.if_else(held > 0.5, bound, z)  # exactly at the bounds it holds
+            mu = lam[m:]
+            res = _residual(H, g, E_r, b_r, z, lam)
+        signs = ca.if_else(up > 0.5, mu >= 0, 1.0) * ca.if_else(lo > 0.5, mu <= 0, 1.0)
+        ok = all_true(ca.vertcat(res <= tolerance, lb <= z, z <= ub, signs))
+        found.append((ok, z, res))
+        up = ca.if_else(up > 0.5, mu >= 0, z > ub)
+        lo = ca.if_else(lo > 0.5, mu <= 0, z < lb)
+    ok, z, res = found[-1]
+    for ok_r, z_r, res_r in reversed(found[:-1]):
+        z, res = ca.if_else(ok_r > 0.5, z_r, z), ca.if_else(ok_r > 0.5, res_r, res)
+        ok = ca.fmax(ok, ok_r)
+    return z, res, ok
 
 
 def all_true(flags: ca.SX) -> ca.SX:

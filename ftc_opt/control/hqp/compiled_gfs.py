@@ -23,18 +23,21 @@ ones, the torque rows of the actuated ones), solves the hand level, then the GFS
 J q̈ = J q̈₀ kept and its box widened to contain q̈₀, and forms τ from q̈ as
 :func:`~.solver.joint_command` does.
 
-Most ticks need no QP solver. The same function also gives each level's optimum under its
-equalities alone, in closed form (:mod:`.closed_form`: Cholesky factors and a Schur complement,
-unrolled into the generated C), and tests it against the level's inequalities: when the hand
-level's optimum satisfies its box and torque rows, it is that QP's optimum (the QP is strictly
-convex and the KKT conditions hold with zero inequality multipliers), and the same for the GFS
-level, whose closed form keeps J q̈ = J q̈₀ of the closed-form q̈₀. A level solved so reports
-``closed_form`` (0 iterations); the first level whose closed form binds an inequality or
-misses the tolerance (:data:`CLOSED_FORM_TOLERANCE`) goes to the QP solver, and so do the
-levels below it. The closed form is the QP's exact optimum, where the solver stops within its
-tolerance: the hand level's 10⁻¹⁰ uniqueness damping, below that tolerance, then settles its
-null-space part (towards −K_d q̇) where the warm-started solver leaves it where it started.
-``closed_form=False`` solves every level with the QP solver.
+Most ticks need no QP solver. The same function also solves each level in closed form
+(:func:`~.closed_form.box_qp`: Cholesky factors and Schur complements, unrolled into the
+generated C): its optimum under its equalities alone, then, for :data:`CLOSED_FORM_ROUNDS`
+rounds, with the joints that went past a bound of its box held at that bound (and held bounds
+whose multiplier has the wrong sign released). A round whose KKT residual is within
+:data:`CLOSED_FORM_TOLERANCE`, within the box, with the held bounds' multipliers of the right
+sign and the torque rows satisfied meets the KKT conditions of the level's QP, and so is its
+optimum (the QP is strictly convex). The GFS level's closed form keeps J q̈ = J q̈₀ of the hand
+level's closed form. A level solved so reports ``closed_form`` (0 iterations); the first level
+with no such round (a torque row binds, or more bounds than the rounds find, or the residual
+misses the tolerance) goes to the QP solver, and so do the levels below it. The closed form
+is the QP's exact optimum, where the solver stops within its tolerance: the hand level's 10⁻¹⁰
+uniqueness damping, below that tolerance, then settles its null-space part (towards −K_d q̇)
+where the warm-started solver leaves it where it started. ``closed_form=False`` solves every
+level with the QP solver.
 
 The two paths round differently and their solvers stop within tolerance, so from the same
 history (both cold, say) their commands agree to about 10⁻⁵ N m, not to the bit. They do not
@@ -78,13 +81,17 @@ from ...model.state import RobotState
 from ...qp import QpProblem, QpSolution, QpStatus, make_backend
 from ...trajectories import TaskReference
 from ..base import Controller
-from .closed_form import all_true, equality_qp
+from .closed_form import all_true, box_qp
 from .limits import SelfMotionSpeedLimit, _CasadiOps, _limit_bounds
 from .preset import HqpSettings, gfs_hqp
 from .solver import HqpResult, HqpStatus, LevelResult, _outer_limit
 
 Array = NDArray[np.float64]
 _sum = np.add.reduce
+
+CLOSED_FORM_ROUNDS = 2
+"""Rounds of guessing a level's active bounds after the round with none
+(:func:`~.closed_form.box_qp`)."""
 
 CLOSED_FORM_TOLERANCE = 1e-7
 """KKT residual (∞-norm) up to which a level's closed form counts as solved: the absolute
@@ -117,18 +124,22 @@ def check_supported(settings: HqpSettings) -> None:
 
 
 def assembly_function(
-    robot: RobotModel, s: HqpSettings, index: GfsIndex, tolerance: float = CLOSED_FORM_TOLERANCE
+    robot: RobotModel,
+    s: HqpSettings,
+    index: GfsIndex,
+    tolerance: float = CLOSED_FORM_TOLERANCE,
+    rounds: int = CLOSED_FORM_ROUNDS,
 ) -> ca.Function:
     """The symbolic assembly of both levels (module docstring): inputs (q, q̇, ẍ*, J, J̇q̇, ẍ_f,
     D_q, D_q̇, v, covered, A, h, and the 0/1 masks ``free`` and ``locked``, ``tau_lim`` and the
     torque ``scale``, 1 on failed joints), outputs ``level0`` = [vec H₀; g₀; ẍ* − J̇q̇],
     ``level1`` = [vec H₁; g₁; vec G; c], ``lb`` = [lb₀; lb₁], ``ub`` = [ub₀; ub₁] (vec:
     column-major) and ``closed`` = [ok₀; ok₁; q̈₀; q̈₁; τ; ‖J q̈₀ − (ẍ* − J̇q̇)‖; ‖G q̈₁ − c‖]:
-    both levels' equality-constrained optima (:func:`~.closed_form.equality_qp`, the GFS
-    level's with J q̈ = J q̈₀ of the closed-form q̈₀), the command of q̈₁, and okᵢ = 1 when
-    level i's and the levels above have a KKT residual ≤ ``tolerance`` and satisfy their
-    boxes (the GFS level's widened to q̈₀) and torque rows, that is when they are the levels'
-    QP optima. Its size does not grow with the GFS's expressions, which stay in the index's own
+    both levels' closed forms (:func:`~.closed_form.box_qp` with ``rounds`` rounds of held
+    bounds; the GFS level's with J q̈ = J q̈₀ of the closed-form q̈₀ and its box widened to
+    it), the command of q̈₁, and okᵢ = 1 when level i's and the levels above are their QP's
+    optima: a round met the KKT conditions of the box within ``tolerance`` and the torque rows
+    hold. Its size does not grow with the GFS's expressions, which stay in the index's own
     compiled function."""
     k, m = robot.nq, index.residual_size
     q, qd, xdd = ca.SX.sym("q", k), ca.SX.sym("qd", k), ca.SX.sym("xdd", 3)
@@ -164,24 +175,25 @@ def assembly_function(
     v_lb = ca.fmin((-v - qd) / dt, s.brake_acceleration)
     v_ub = ca.fmax((v - qd) / dt, -s.brake_acceleration)
     lb1, ub1 = ca.fmax(ca.fmax(lb0, lb_sm), v_lb), ca.fmin(ca.fmin(ub0, ub_sm), v_ub)
-    # both levels in closed form (closed_form.py), for the ticks on which no inequality binds
+    # both levels in closed form (closed_form.py), for the ticks on which it is their optimum
     M, h = ca.SX.sym("A", k, k), ca.SX.sym("h", k)
     free, locked = ca.SX.sym("free", k), ca.SX.sym("locked", k)
     tau_lim, scale = ca.SX.sym("tau_lim", k), ca.SX.sym("scale", k)
     actuated = 1.0 - free - locked
     E0 = ca.mtimes(ca.diag(free), M) + ca.diag(locked)  # A_F q̈ = −h_F, q̈_L = 0
-    z0, _, res0 = equality_qp(H0, g0, E0, -free * h, actuated)
+    z0, _, box0 = box_qp(H0, g0, E0, -free * h, actuated, lb0, ub0, rounds, tolerance)
     E1 = ca.vertcat(E0, J)  # and J q̈ = J q̈₀
     b1 = ca.vertcat(-free * h, ca.mtimes(J, z0))
-    z1, _, res1 = equality_qp(H1, g1, E1, b1, ca.vertcat(actuated, ca.DM.zeros(3)))
+    lb1w, ub1w = ca.fmin(lb1, z0), ca.fmax(ub1, z0)
+    pad1 = ca.vertcat(actuated, ca.DM.zeros(3))
+    z1, _, box1 = box_qp(H1, g1, E1, b1, pad1, lb1w, ub1w, rounds, tolerance)
 
-    def feasible(z: ca.SX, res: ca.SX, lb: ca.SX, ub: ca.SX) -> ca.SX:
+    def torque_ok(z: ca.SX) -> ca.SX:
         tau = ca.mtimes(M, z) + h
-        torque_ok = ca.if_else(actuated > 0.5, ca.fabs(tau) <= tau_lim, 1.0)
-        return all_true(ca.vertcat(res <= tolerance, lb <= z, z <= ub, torque_ok))
+        return all_true(ca.if_else(actuated > 0.5, ca.fabs(tau) <= tau_lim, 1.0))
 
-    ok0 = feasible(z0, res0, lb0, ub0)
-    ok1 = ok0 * feasible(z1, res1, ca.fmin(lb1, z0), ca.fmax(ub1, z0))
+    ok0 = box0 * torque_ok(z0)
+    ok1 = ok0 * box1 * torque_ok(z1)
     tau1 = ca.fmin(ca.fmax(ca.mtimes(M, z1) + h, -tau_lim), tau_lim)
     command = ca.if_else(actuated > 0.5, tau1 / scale, 0.0)
     e0, e1 = ca.mtimes(J, z0) - d0, ca.mtimes(G, z1) - c
