@@ -123,6 +123,24 @@ def check_supported(settings: HqpSettings) -> None:
         )
 
 
+_ASSEMBLIES: dict[tuple[object, ...], ca.Function] = {}
+
+
+def cached_assembly_function(robot: RobotModel, s: HqpSettings, index: GfsIndex) -> ca.Function:
+    """:func:`assembly_function` at the default tolerance and rounds, built once per process
+    for each content it depends on (the robot's name, size and joint limits, the settings, the
+    GFS weight): building its closed forms' expressions takes longer than the rest of a
+    controller's construction."""
+    key = (robot.name, robot.nq, robot.q_min.tobytes(), robot.q_max.tobytes(),
+           robot.v_max.tobytes(), repr(s), index.W.tobytes(), index.residual_size)  # fmt: skip
+    fun = _ASSEMBLIES.get(key)
+    if fun is None:
+        if len(_ASSEMBLIES) >= 32:
+            _ASSEMBLIES.clear()
+        fun = _ASSEMBLIES[key] = assembly_function(robot, s, index)
+    return fun
+
+
 def assembly_function(
     robot: RobotModel,
     s: HqpSettings,
@@ -277,15 +295,15 @@ class CompiledGfsHqp(Controller):
         speed = [lim for lim in self.generic.limits if isinstance(lim, SelfMotionSpeedLimit)]
         self._speed = speed[0] if speed else None
         self.index = index
-        self._fun = FastFunction(assembly_function(robot, s, index), mode)
+        self._fun = FastFunction(cached_assembly_function(robot, s, index), mode)
         k, m = self.k, index.residual_size
         # the GFS terms are read from the index's own output buffers (no copy)
         z = np.zeros(k)
         for i, out in enumerate(index.residual_and_jacobians(z, z, np.zeros(3))[:3], start=5):
             self._fun.share_input(i, out)
         ins = self._fun.inputs
-        self._q, self._qd, self._xdd, J, self._Jdqd = ins[:5]
-        self._v_in, self._covered_in, self._A_in, self._h_in = ins[8:12]
+        self._xdd, J = ins[2], ins[3]
+        self._v_in, self._covered_in = ins[8:10]
         self._free_in, self._locked_in, self._tau_lim_in, self._scale_in = ins[12:]
         self._J = J.reshape(k, 3)  # J's column-major buffer, seen as Jᵀ
         self._level0, self._level1, lb, ub, closed = self._fun.outputs
@@ -305,6 +323,7 @@ class CompiledGfsHqp(Controller):
         self._structures: dict[JointSelection, _Structure] = {}
         self._last: tuple[JointSelection | None, _Structure | None] = (None, None)
         self._inputs_of: _Structure | None = None
+        self._state_of: RobotState | None = None  # whose q, q̇, J̇q̇, A, h the assembly reads
         self._tau = np.zeros(self.k)
         self._neg_tau_lim = np.zeros(self.k)
         self._scratch = RobotState(robot)
@@ -385,34 +404,39 @@ class CompiledGfsHqp(Controller):
     def _evaluate(self, st: RobotState, xdd_star: Array, actuation: JointSelection) -> _Structure:
         """Evaluate the assembly at this state (both levels' data and their closed forms)."""
         sx = self._structure(actuation)
-        self._q[:] = st.q
-        self._qd[:] = st.qd
+        if st is not self._state_of:  # read the state's own buffers (RobotState updates them
+            f = self._fun  # in place) rather than copies of them
+            for i, array in ((0, st.q), (1, st.qd), (4, st.Jdqd), (11, st.h)):
+                f.share_input(i, array)
+            f.share_input(10, st.A.reshape(-1))  # symmetric: row-major order is column-major
+            self._state_of = st
         self._xdd[:] = xdd_star
         np.copyto(self._J, st.J.T)
-        self._Jdqd[:] = st.Jdqd
-        self._A_in[:] = st.A.ravel()  # symmetric: its row-major order is its column-major one
-        self._h_in[:] = st.h
         self.index.residual_and_jacobians(st.q, st.qd, xdd_star)  # into the shared inputs
-        tau_lim = self._tau_lim
-        if actuation.scale:
-            np.multiply(self._tau_lim_base, actuation.torque_scale, out=tau_lim)
-        else:
-            tau_lim[:] = self._tau_lim_base
         if sx is not self._inputs_of:  # the inputs an actuation (and the torque scale) fix
             self._v_in[:] = sx.v
             self._covered_in[:] = sx.covered
             self._free_in[:] = sx.free
             self._locked_in[:] = sx.locked
-            self._tau_lim_in[:] = tau_lim
+            self._tau_lim_in[:] = self._torque_limits(actuation)
             self._scale_in[:] = sx.scale
             self._inputs_of = sx
         self._fun.evaluate()
         return sx
 
+    def _torque_limits(self, actuation: JointSelection) -> Array:
+        """τ_lim of the actuated joints (the torque scales applied), into a preallocated array."""
+        tau_lim = self._tau_lim
+        if actuation.scale:
+            np.multiply(self._tau_lim_base, actuation.torque_scale, out=tau_lim)
+        else:
+            tau_lim[:] = self._tau_lim_base
+        return tau_lim
+
     def _fill_rows(self, st: RobotState, actuation: JointSelection, sx: _Structure) -> None:
         """Fill both levels' actuation rows for the QP solver; the GFS level's J q̈ = J q̈₀ and
         its box's widening to q̈₀ wait for the hand level's q̈₀."""
-        tau_lim = self._tau_lim
+        tau_lim = self._torque_limits(actuation)
         ix = actuation.index
         n_f, p0, p1 = ix.free.shape[0], sx.p0, sx.p1
         if n_f:
