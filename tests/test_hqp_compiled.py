@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import itertools
 from typing import Any
 
 import numpy as np
@@ -428,3 +429,36 @@ def test_closed_form_ticks_need_no_iterations() -> None:
         else:
             assert res.status is not HqpStatus.SOLVED
     assert closed >= 4
+
+
+def test_the_assembly_reads_whichever_state_it_is_given() -> None:
+    """The assembly reads the state's own buffers: a tick on another state object, or on the
+    same object updated in place, commands what a fresh controller commands there (closed-form
+    ticks, which do not depend on the history), bit for bit."""
+    r = robot("humanoid_arm")
+    states = list(random_states("humanoid_arm", 6, seed=21))
+    used = _pair("humanoid_arm")[1]
+    st_a, st_b = RobotState(r), RobotState(r)
+    act = JointSelection(r.nq, (1,))
+    compared = 0
+    for (qa, qda, xa), (qb, qdb, xb) in itertools.pairwise(states):
+        st_a.update(qa, 0.3 * qda)
+        st_b.update(qb, 0.3 * qdb)
+        used.solve(st_a, xa, act)
+        got = used.solve(st_b, xb, act)
+        fresh = _pair("humanoid_arm")[1]
+        ref = fresh.solve(RobotState(r).update(qb, 0.3 * qdb), xb, act)
+        if all(lv.closed_form for lv in got.levels + ref.levels):
+            np.testing.assert_array_equal(got.tau, ref.tau)
+            compared += 1
+    assert compared >= 3
+
+
+def test_the_assembly_is_built_once_per_content() -> None:
+    from ftc_opt.control.hqp.compiled_gfs import cached_assembly_function
+
+    r, index = robot("panda"), gfs("panda", ANTICIPATED)
+    a = cached_assembly_function(r, HqpSettings(), index)
+    assert cached_assembly_function(r, HqpSettings(), index) is a
+    b = cached_assembly_function(r, HqpSettings(preview_time=0.31), index)
+    assert b is not a and b.name() != a.name()
