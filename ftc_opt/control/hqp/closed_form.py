@@ -15,9 +15,9 @@ When such a z also satisfies a QP's inequalities, it is that QP's optimum (conve
 conditions hold with zero multipliers on the inequalities). Bounds on z are handled by
 guessing the active ones (:func:`box_qp`): held bounds are equality rows whose multipliers must
 have the sign of an active bound. :class:`~.compiled_gfs.CompiledGfsHqp` uses this to skip the
-QP solver on most ticks. The KKT
-residual ‖(H z + g + Eᵀ λ, E z − b)‖∞ is returned so that a caller can hold the closed form to
-the same tolerance as its QP solver (rounding grows with the condition of H and S).
+QP solver on most ticks. The KKT residual ‖(H z + g + Eᵀ λ, E z − b)‖∞ is returned so that a
+caller can hold the closed form to the same tolerance as its QP solver (rounding grows with the
+condition of H and S).
 """
 
 from __future__ import annotations

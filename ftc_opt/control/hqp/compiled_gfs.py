@@ -263,8 +263,8 @@ class CompiledGfsHqp(Controller):
         backend: ``"proxsuite"`` or a qpsolvers name, for both levels (and the generic path).
         mode: ``"auto"`` (C when a compiler exists, else CasADi's virtual machine), ``"c"``
             or ``"vm"`` (:class:`~ftc_opt.compiled.FastFunction`).
-        closed_form: take both levels' closed-form optima when no inequality binds (module
-            docstring); False solves every tick with ``backend``.
+        closed_form: take a level's closed form when it meets the level's KKT conditions
+            (module docstring); False solves every level with ``backend``.
     """
 
     name = "hqp_gfs"
@@ -519,7 +519,7 @@ class CompiledGfsHqp(Controller):
         k, n_eq = self.k, sx.p1.A.shape[0]
         names = self.generic.level_names
         if closed:  # the hand level in closed form, the GFS level by the solver
-            z0, iterations0, levels = self._closed_z0, 0, [self._closed_level(0)]
+            z0, iterations0 = self._closed_z0, 0
         else:
             # finite hand data mean a finite q (through J), q̇ and ẍ*, so boxes without NaN
             if not math.isfinite(float(_sum(self._level0))) or (sx.p0.lb > sx.p0.ub).any():
@@ -529,12 +529,15 @@ class CompiledGfsHqp(Controller):
                 remaining = budget - sol0.iterations
                 return self._generic(st, xdd_star, actuation, remaining, sol0.iterations, t0)
             z0, iterations0 = sol0.z, sol0.iterations
-            err0 = st.J @ z0 - self._d0
-            levels = [LevelResult(names[0], True, sol0.code, math.sqrt(float(err0 @ err0)),
-                                  sol0.iterations, sol0.solve_us)]  # fmt: skip
         remaining = budget - iterations0
         sx.p1.A[n_eq - 3 :] = st.J
-        np.matmul(st.J, z0, out=sx.p1.b[n_eq - 3 :])
+        achieved = np.matmul(st.J, z0, out=sx.p1.b[n_eq - 3 :])
+        if closed:
+            levels = [self._closed_level(0)]
+        else:
+            err0 = achieved - self._d0
+            levels = [LevelResult(names[0], True, sol0.code, math.sqrt(float(err0 @ err0)),
+                                  sol0.iterations, sol0.solve_us)]  # fmt: skip
         if not math.isfinite(float(_sum(self._level1))):
             sol1 = QpSolution(False, "not finite", np.zeros(k), code=QpStatus.NOT_FINITE)
         elif remaining <= 0:

@@ -152,9 +152,9 @@ class HqpStatus(enum.Enum):
 class LevelResult:
     """One level's solve: its name, the QP outcome, the residual ‖C q̈ − d‖ of its stacked
     least-squares rows at the solution (NaN if not solved), iterations and wall time (µs).
-    ``closed_form`` is True when the level was solved without a QP solver, by its
-    equality-constrained optimum satisfying every inequality
-    (:class:`~.compiled_gfs.CompiledGfsHqp`): 0 iterations, its time in the assembly's."""
+    ``closed_form`` is True when the level was solved without a QP solver, by a closed form
+    that meets its KKT conditions (:class:`~.compiled_gfs.CompiledGfsHqp`): 0 iterations, its
+    time in the assembly's."""
 
     name: str
     found: bool
