@@ -220,6 +220,19 @@ class FastFunction:
                 if mode == "c":
                     raise
         self.function = fun
+        self._bind_buffers()
+
+    def clone(self) -> FastFunction:
+        """The same (already compiled or loaded) function with buffers of its own, so that two
+        users can share different inputs or keep their outputs apart without building it twice."""
+        other = object.__new__(FastFunction)
+        other.name, other.symbolic = self.name, self.symbolic
+        other.compiled, other.function = self.compiled, self.function
+        other._bind_buffers()
+        return other
+
+    def _bind_buffers(self) -> None:
+        fun = self.function
         self._buf, self._eval = fun.buffer()
         self.inputs: list[NDArray[np.float64]] = []
         for i in range(fun.n_in()):

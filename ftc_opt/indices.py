@@ -147,6 +147,13 @@ class QuadraticIndex:
         """True when the derivatives run as compiled C, False on CasADi's virtual machine."""
         return self._fast.compiled
 
+    def residual_function(self) -> FastFunction:
+        """The function (q, q̇, ẍ*) ↦ (r, ∂r/∂q, ∂r/∂q̇, ∂r/∂ẍ*) of
+        :meth:`residual_and_jacobians`, with buffers of its own
+        (:meth:`~ftc_opt.compiled.FastFunction.clone`):
+        for a caller that shares its inputs with its own arrays."""
+        return self._fast.clone()
+
     # -------------------------------------------------------------- to be provided
     def residual_expression(self, q: ca.SX, qd: ca.SX, xdd: ca.SX) -> ca.SX:
         """Residual r as a CasADi expression of (q, q̇, ẍ*)."""

@@ -220,3 +220,29 @@ def test_a_shared_input_is_read_in_place() -> None:
     for bad in (np.zeros((2, 2)), np.zeros(3), np.zeros((2, 2), dtype=np.float32), [0.0] * 4):
         with pytest.raises(ShapeError, match="input 0 of c"):
             consumer.share_input(0, bad)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("mode", ["vm", "c"])
+def test_a_clone_keeps_buffers_of_its_own(mode: str) -> None:
+    """FastFunction.clone: the same function, not built again, whose inputs and outputs are
+    other arrays (sharing an input of the clone leaves the original's alone)."""
+    from ftc_opt.compiled import FastFunction, c_compiler
+
+    if mode == "c" and c_compiler() is None:
+        pytest.skip("no C compiler")
+    x, y = ca.SX.sym("x", 2), ca.SX.sym("y")
+    fun = ca.Function("clone_me", [x, y], [ca.sin(x) * y, ca.horzcat(x, 2 * x)])
+    a = FastFunction(fun, mode)  # type: ignore[arg-type]
+    b = a.clone()
+    assert b.function is a.function and b.compiled == a.compiled
+    assert all(not np.shares_memory(p, q) for p, q in zip(a.inputs, b.inputs, strict=True))
+    assert all(not np.shares_memory(p, q) for p, q in zip(a.outputs, b.outputs, strict=True))
+    shared = np.array([0.3, -1.2])
+    b.share_input(0, shared)
+    b.inputs[1][:] = 2.0
+    a(np.array([1.0, 2.0]), np.array([0.5]))
+    b.evaluate()
+    np.testing.assert_array_equal(a.outputs[0], np.sin([1.0, 2.0]) * 0.5)
+    np.testing.assert_array_equal(b.outputs[0], np.sin(shared) * 2.0)
+    np.testing.assert_array_equal(b.outputs[1], np.c_[shared, 2 * shared])
+    np.testing.assert_array_equal(a.inputs[0], [1.0, 2.0])

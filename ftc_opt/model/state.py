@@ -16,13 +16,15 @@ from .._validate import as_vector
 from .robot import RobotModel
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+_F64 = np.dtype(np.float64)
 
 
 class RobotState:
     """Dynamics terms of one robot at one state (q, q̇), refreshed by :meth:`update`.
 
     Arrays returned by the properties are owned by this object and overwritten at the next
-    :meth:`update`; copy them to keep them. ``A_inv`` is computed lazily, once per update.
+    :meth:`update`; copy them to keep them. ``g``, ``b`` and ``A_inv`` are computed lazily, at
+    their first reading after an update (most controllers need only h = b + g).
     """
 
     def __init__(self, robot: RobotModel) -> None:
@@ -36,8 +38,9 @@ class RobotState:
         self.q = np.zeros(k)
         self.qd = np.zeros(k)
         self.A = np.zeros((k, k))
-        self.b = np.zeros(k)
-        self.g = np.zeros(k)
+        self._b = np.zeros(k)
+        self._g = np.zeros(k)
+        self._g_valid = False
         self.h = np.zeros(k)  # b + g
         self.J = np.zeros((3, k))
         self.Jdqd = np.zeros(3)
@@ -51,30 +54,60 @@ class RobotState:
         the state (the episode runner, when its sensor measures torque); None without them."""
         # Pinocchio fills the upper triangle of M and M⁻¹: the strict lower one is copied from it
         self._lower = np.tril(np.ones((k, k), dtype=bool), -1)
+        # A[i, j] = M[min(i, j), max(i, j)], read from M's column-major buffer in one take
+        i, j = np.indices((k, k))
+        self._upper_of = np.minimum(i, j) + k * np.maximum(i, j)
+        self._shape = (k,)
+        self._finite = np.zeros(k, dtype=bool)
 
     def update(self, q: ArrayLike, qd: ArrayLike) -> RobotState:
         """Recompute every term at (q, q̇); raises ShapeError / NonFiniteError on bad input."""
-        q_ = as_vector(q, self.k, "q")
-        qd_ = as_vector(qd, self.k, "qd")
+        q_, qd_ = self._vector(q, "q"), self._vector(qd, "qd")
         m, d = self._model, self._data
         self.q[:] = q_
         self.qd[:] = qd_
         pin.crba(m, d, q_)
-        A = d.M
-        self.A[:] = A
-        np.copyto(self.A, A.T, where=self._lower)
+        M = d.M  # a view of Pinocchio's column-major matrix: M.T's C-order buffer
+        np.take(M.T.reshape(-1), self._upper_of, out=self.A)
         self.h[:] = pin.nonLinearEffects(m, d, q_, qd_)
-        self.g[:] = pin.computeGeneralizedGravity(m, d, q_)
-        np.subtract(self.h, self.g, out=self.b)
         pin.forwardKinematics(m, d, q_, qd_, self._zero)
         self.x[:] = pin.updateFramePlacement(m, d, self._fid).translation
         self.Jdqd[:] = pin.getFrameClassicalAcceleration(m, d, self._fid, _LWA).linear
         pin.computeJointJacobians(m, d)  # from the placements forwardKinematics computed
         self.J[:] = pin.getFrameJacobian(m, d, self._fid, _LWA)[:3]
         np.dot(self.J, qd_, out=self.xd)
+        self._g_valid = False
         self._A_inv_valid = False
         self.tick += 1
         return self
+
+    def _vector(self, value: ArrayLike, name: str) -> NDArray[np.float64]:
+        """``value`` checked as :func:`~ftc_opt._validate.as_vector` does, with a shorter path
+        for a float64 vector of the right shape (its finite entries counted into a buffer)."""
+        if (
+            type(value) is np.ndarray
+            and value.dtype is _F64
+            and value.shape == self._shape
+            and np.count_nonzero(np.isfinite(value, out=self._finite)) == self.k
+        ):
+            return value
+        return as_vector(value, self.k, name)
+
+    @property
+    def g(self) -> NDArray[np.float64]:
+        """Gravity torques g(q) (N m; Pinocchio's ``computeGeneralizedGravity``)."""
+        if not self._g_valid:
+            self._g[:] = pin.computeGeneralizedGravity(self._model, self._data, self.q)
+            np.subtract(self.h, self._g, out=self._b)
+            self._g_valid = True
+        return self._g
+
+    @property
+    def b(self) -> NDArray[np.float64]:
+        """Coriolis and centrifugal torques b(q, q̇) = h − g (N m)."""
+        if not self._g_valid:
+            self.g  # noqa: B018 (computes b too)
+        return self._b
 
     @property
     def A_inv(self) -> NDArray[np.float64]:

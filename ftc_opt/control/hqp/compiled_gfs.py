@@ -297,12 +297,15 @@ class CompiledGfsHqp(Controller):
         self.index = index
         self._fun = FastFunction(cached_assembly_function(robot, s, index), mode)
         k, m = self.k, index.residual_size
-        # the GFS terms are read from the index's own output buffers (no copy)
-        z = np.zeros(k)
-        for i, out in enumerate(index.residual_and_jacobians(z, z, np.zeros(3))[:3], start=5):
-            self._fun.share_input(i, out)
         ins = self._fun.inputs
         self._xdd, J = ins[2], ins[3]
+        # the GFS terms: the index's function with buffers of its own, reading ẍ* from the
+        # assembly's input and q, q̇ from the state's buffers (_evaluate), and read by the
+        # assembly from its outputs (no copies)
+        self._gfs = index.residual_function()
+        self._gfs.share_input(2, self._xdd)
+        for i, out in enumerate(self._gfs.outputs[:3], start=5):
+            self._fun.share_input(i, out)
         self._v_in, self._covered_in = ins[8:10]
         self._free_in, self._locked_in, self._tau_lim_in, self._scale_in = ins[12:]
         self._J = J.reshape(k, 3)  # J's column-major buffer, seen as Jᵀ
@@ -317,6 +320,8 @@ class CompiledGfsHqp(Controller):
         self._closed = closed
         self._closed_z0, self._closed_z1 = closed[2 : 2 + k], closed[2 + k : 2 + 2 * k]
         self._closed_tau = closed[2 + 2 * k : 2 + 3 * k]
+        self._residual_at = 2 + 3 * k  # closed[2 + 3k + i]: level i's residual
+        self._level_names = tuple(self.generic.level_names)
         self._lb1, self._ub1 = np.zeros(k), np.zeros(k)
         self._tau_lim_base = robot.tau_max.copy()
         self._tau_lim = robot.tau_max.copy()
@@ -409,10 +414,12 @@ class CompiledGfsHqp(Controller):
             for i, array in ((0, st.q), (1, st.qd), (4, st.Jdqd), (11, st.h)):
                 f.share_input(i, array)
             f.share_input(10, st.A.reshape(-1))  # symmetric: row-major order is column-major
+            self._gfs.share_input(0, st.q)
+            self._gfs.share_input(1, st.qd)
             self._state_of = st
         self._xdd[:] = xdd_star
         np.copyto(self._J, st.J.T)
-        self.index.residual_and_jacobians(st.q, st.qd, xdd_star)  # into the shared inputs
+        self._gfs.evaluate()  # into the assembly's shared inputs
         if sx is not self._inputs_of:  # the inputs an actuation (and the torque scale) fix
             self._v_in[:] = sx.v
             self._covered_in[:] = sx.covered
@@ -484,9 +491,8 @@ class CompiledGfsHqp(Controller):
 
     def _closed_level(self, i: int) -> LevelResult:
         """Level i's result when its closed form is its optimum."""
-        residual = float(self._closed[2 + 3 * self.k + i])
-        return LevelResult(self.generic.level_names[i], True, QpStatus.SOLVED, residual, 0, 0.0,
-                           closed_form=True)  # fmt: skip
+        residual = float(self._closed[self._residual_at + i])
+        return LevelResult(self._level_names[i], True, QpStatus.SOLVED, residual, 0, 0.0, True)
 
     def _closed_form_result(self, t0: int) -> HqpResult:
         """The tick's result when both levels' closed forms are their optima (no QP solved)."""

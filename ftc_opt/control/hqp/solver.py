@@ -148,7 +148,7 @@ class HqpStatus(enum.Enum):
     SAFE_TORQUE = "safe_torque"
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class LevelResult:
     """One level's solve: its name, the QP outcome, the residual ‖C q̈ − d‖ of its stacked
     least-squares rows at the solution (NaN if not solved), iterations and wall time (µs).
