@@ -5,10 +5,11 @@ so a change's effect on the tick is measured here against the tree before it, in
 each round runs the tick loop of ``ftc-opt bench hqp`` (the generic ``HierarchicalQP`` preset
 or, with ``--controller compiled``, ``CompiledGfsHqp``, with proxsuite, a smooth path of states,
 full actuation) once per tree in a fresh interpreter, alternating the order, and records the
-median of the tick's thread CPU time (µs; the wall time would also hold what the host gave
-other processes) and a SHA-256 of every tick's torques, so that a speed-up that should leave
-the commands alone is seen to. The file gives per robot and tree the rounds' medians, their
-median, the ratio of the medians (after / before) and the command digests.
+median and the p99 of the tick's thread CPU time (µs; the wall time would also hold what the
+host gave other processes) and a SHA-256 of every tick's torques, so that a speed-up that
+should leave the commands alone is seen to. The file gives per robot and tree the rounds'
+medians and p99s, the median of each over the rounds, their ratios (after / before) and the
+command digests.
 
     git worktree add --detach /tmp/before <commit>
     python experiments/bench_tick_ab.py --before /tmp/before --after . \\
@@ -109,19 +110,25 @@ def main() -> None:
     }
     for robot in args.robot:
         rounds: dict[str, list[float]] = {"before": [], "after": []}
+        p99: dict[str, list[float]] = {"before": [], "after": []}
         digests: dict[str, set[str]] = {"before": set(), "after": set()}
         for i in range(args.rounds):
             order = ("before", "after") if i % 2 == 0 else ("after", "before")
             for key in order:
                 run = _run(trees[key], robot, args.n, args.controller)
                 rounds[key].append(run["median_us"])
+                p99[key].append(run["p99_us"])
                 digests[key].add(run["tau_sha256"])
             print(robot, i, {k: v[-1] for k, v in rounds.items()}, flush=True)
         med = {k: float(np.median(v)) for k, v in rounds.items()}
+        med99 = {k: float(np.median(v)) for k, v in p99.items()}
         result[robot] = {
             "rounds_median_us": rounds,
             "median_us": med,
             "ratio_after_before": med["after"] / med["before"],
+            "rounds_p99_us": p99,
+            "p99_us": med99,
+            "p99_ratio_after_before": med99["after"] / med99["before"],
             "tau_sha256": {k: sorted(v) for k, v in digests.items()},
             "same_commands": digests["before"] == digests["after"] and len(digests["after"]) == 1,
         }
