@@ -7,8 +7,8 @@ small CasADi function, generated as C, maps the tick's inputs to the data of bot
 
     inputs   q, q̇, ẍ*; from :class:`~ftc_opt.model.state.RobotState`, J and J̇q̇; from the GFS
              index's compiled function (a clone with buffers of its own, which reads q, q̇
-             and ẍ* where the assembly does and is read in place), ẍ_f, D_q and D_q̇; per actuation, the
-             self-motion speed bounds v and the joints the limit box covers
+             and ẍ* where the assembly does and is read in place), ẍ_f, D_q and D_q̇; per
+             actuation, the self-motion speed bounds v and the joints the limit box covers
     hand     H₀ = JᵀJ + μ₁ I,  g₀ = −Jᵀ(ẍ* − J̇q̇) − μ₁ r,  r = −K_d q̇
     GFS      G = W^½ᵀ(½ T_p² D_q + T_p D_q̇),  c = −W^½ᵀ(α ẍ_f + T_p D_q q̇),
              μ = μ_G max(‖G‖²_F, 10⁻¹²),  H₁ = GᵀG + μ I,  g₁ = −Gᵀc − μ r
