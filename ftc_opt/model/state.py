@@ -52,9 +52,8 @@ class RobotState:
         self.tau_measured: NDArray[np.float64] | None = None
         """Joint torques measured by torque sensors at this tick (N m), set by whoever feeds
         the state (the episode runner, when its sensor measures torque); None without them."""
-        # Pinocchio fills the upper triangle of M and M⁻¹: the strict lower one is copied from it
-        self._lower = np.tril(np.ones((k, k), dtype=bool), -1)
-        # A[i, j] = M[min(i, j), max(i, j)], read from M's column-major buffer in one take
+        # Pinocchio fills the upper triangle of M and M⁻¹: A[i, j] = M[min(i, j), max(i, j)],
+        # read from the matrix's flattened transpose (its column-major buffer) in one take
         i, j = np.indices((k, k))
         self._upper_of = np.minimum(i, j) + k * np.maximum(i, j)
         self._shape = (k,)
@@ -67,8 +66,7 @@ class RobotState:
         self.q[:] = q_
         self.qd[:] = qd_
         pin.crba(m, d, q_)
-        M = d.M  # a view of Pinocchio's column-major matrix: M.T's C-order buffer
-        np.take(M.T.reshape(-1), self._upper_of, out=self.A)
+        self._symmetric(d.M, self.A)
         self.h[:] = pin.nonLinearEffects(m, d, q_, qd_)
         pin.forwardKinematics(m, d, q_, qd_, self._zero)
         self.x[:] = pin.updateFramePlacement(m, d, self._fid).translation
@@ -93,28 +91,35 @@ class RobotState:
             return value
         return as_vector(value, self.k, name)
 
+    def _symmetric(self, upper: NDArray[np.float64], out: NDArray[np.float64]) -> None:
+        """``out`` = the symmetric matrix whose upper triangle is ``upper``'s (Pinocchio's M or
+        M⁻¹, a view of its column-major buffer, which ``upper.T`` flattens without a copy)."""
+        np.take(upper.T.reshape(-1), self._upper_of, out=out)
+
+    def _gravity(self) -> None:
+        """g(q) and b = h − g, once per update."""
+        self._g[:] = pin.computeGeneralizedGravity(self._model, self._data, self.q)
+        np.subtract(self.h, self._g, out=self._b)
+        self._g_valid = True
+
     @property
     def g(self) -> NDArray[np.float64]:
         """Gravity torques g(q) (N m; Pinocchio's ``computeGeneralizedGravity``)."""
         if not self._g_valid:
-            self._g[:] = pin.computeGeneralizedGravity(self._model, self._data, self.q)
-            np.subtract(self.h, self._g, out=self._b)
-            self._g_valid = True
+            self._gravity()
         return self._g
 
     @property
     def b(self) -> NDArray[np.float64]:
         """Coriolis and centrifugal torques b(q, q̇) = h − g (N m)."""
         if not self._g_valid:
-            self.g  # noqa: B018 (computes b too)
+            self._gravity()
         return self._b
 
     @property
     def A_inv(self) -> NDArray[np.float64]:
         """A⁻¹ (from Pinocchio's ABA-based ``computeMinverse``), cached for this tick."""
         if not self._A_inv_valid:
-            Minv = pin.computeMinverse(self._model, self._data, self.q)
-            self._A_inv[:] = Minv
-            np.copyto(self._A_inv, Minv.T, where=self._lower)
+            self._symmetric(pin.computeMinverse(self._model, self._data, self.q), self._A_inv)
             self._A_inv_valid = True
         return self._A_inv

@@ -524,7 +524,7 @@ class CompiledGfsHqp(Controller):
             return self._closed_form_result(t0)
         self._fill_rows(st, actuation, sx)
         k, n_eq = self.k, sx.p1.A.shape[0]
-        names = self.generic.level_names
+        names = self._level_names
         if closed:  # the hand level in closed form, the GFS level by the solver
             z0, iterations0 = self._closed_z0, 0
         else:
